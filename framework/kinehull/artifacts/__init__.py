@@ -1,0 +1,23 @@
+"""Artifact types: the typed data that flows between stages."""
+
+from kinehull.artifacts.base import ARTIFACT_TYPES, Artifact, artifact_type
+from kinehull.artifacts.codec import Record
+from kinehull.artifacts.generic import ArrayBundle, GroundTruth, Metrics
+from kinehull.artifacts.hull import VoxelHull
+from kinehull.artifacts.rig import CameraRig
+from kinehull.artifacts.sequence import FrameViews, InMemoryFrames, MultiViewSequence
+
+__all__ = [
+    "ARTIFACT_TYPES",
+    "ArrayBundle",
+    "Artifact",
+    "CameraRig",
+    "FrameViews",
+    "GroundTruth",
+    "InMemoryFrames",
+    "Metrics",
+    "MultiViewSequence",
+    "Record",
+    "VoxelHull",
+    "artifact_type",
+]

@@ -1,0 +1,60 @@
+"""Binary encoding of artifact records: a JSON header plus raw array bytes.
+
+A record is ``(meta, arrays)``: ``meta`` a JSON-able dict, ``arrays`` named numpy arrays. The bytes
+are ``b"KHA1"``, a little-endian u32 header length, the UTF-8 JSON header (meta, and per array its
+name, dtype, shape, offset), then the arrays' raw bytes, each 8-byte aligned. Decoding never runs
+code from the file: object dtypes are refused both ways.
+"""
+
+from __future__ import annotations
+
+import json
+import struct
+from typing import Any
+
+import numpy as np
+
+MAGIC = b"KHA1"
+Record = tuple[dict[str, Any], dict[str, np.ndarray]]
+
+
+class CodecError(ValueError):
+    """Bytes that are not a kinehull record, or an array that cannot be stored."""
+
+
+def _pad(n: int) -> int:
+    return (-n) % 8
+
+
+def encode(meta: dict[str, Any], arrays: dict[str, np.ndarray]) -> bytes:
+    """Record -> bytes. Arrays keep dtype and shape exactly."""
+    entries, blobs, offset = [], [], 0
+    for name, arr in arrays.items():
+        arr = np.asarray(arr)
+        if arr.dtype.hasobject:
+            raise CodecError(f"array {name!r} has object dtype; only plain numeric arrays are stored")
+        data = np.ascontiguousarray(arr).tobytes()
+        entries.append({"name": name, "dtype": arr.dtype.str, "shape": list(arr.shape), "offset": offset})
+        blobs.append(data + b"\0" * _pad(len(data)))
+        offset += len(data) + _pad(len(data))
+    header = json.dumps({"meta": meta, "arrays": entries}, separators=(",", ":")).encode()
+    header += b" " * _pad(len(header) + 8)
+    return MAGIC + struct.pack("<I", len(header)) + header + b"".join(blobs)
+
+
+def decode(data: bytes | memoryview) -> Record:
+    """bytes -> record. Arrays are read-only views into ``data``."""
+    data = memoryview(data)
+    if bytes(data[:4]) != MAGIC:
+        raise CodecError("not a kinehull record (bad magic)")
+    (hlen,) = struct.unpack("<I", data[4:8])
+    header = json.loads(bytes(data[8 : 8 + hlen]))
+    body = data[8 + hlen :]
+    arrays = {}
+    for e in header["arrays"]:
+        dtype = np.dtype(e["dtype"])
+        if dtype.hasobject:
+            raise CodecError(f"array {e['name']!r} declares an object dtype; refused")
+        count = int(np.prod(e["shape"], dtype=np.int64))
+        arrays[e["name"]] = np.frombuffer(body, dtype=dtype, count=count, offset=e["offset"]).reshape(e["shape"])
+    return header["meta"], arrays

@@ -1,0 +1,203 @@
+"""The ``kinehull`` command line."""
+
+from __future__ import annotations
+
+import argparse
+import subprocess
+import sys
+from pathlib import Path
+
+from kinehull import __version__
+from kinehull.executor import make_executor
+from kinehull.io.easymocap import CaptureError
+from kinehull.pipeline import Pipeline, PipelineError, load_pipeline
+from kinehull.registry import Registry, RegistryError, load_registry
+from kinehull.review import ReviewError, replay, review_text
+from kinehull.runner import RunError, run_pipeline
+from kinehull.stage import KINDS
+from kinehull.viewer import has_display, view_command, viewer_env
+
+REPO_ROOT = Path(__file__).resolve().parents[2]
+PIPELINES = REPO_ROOT / "pipelines"
+DEMO_PIPELINE = "rigid_sfs.toml"
+
+
+def _pipeline_path(text: str) -> Path:
+    """A pipeline file path, or the name of a shipped one (``visual_hull``)."""
+    p = Path(text)
+    if p.exists() or p.suffix == ".toml" and p.parent != Path("."):
+        return p
+    shipped = PIPELINES / (text if text.endswith(".toml") else f"{text}.toml")
+    return shipped if shipped.exists() else p
+
+
+def cmd_plugins(args: argparse.Namespace, registry: Registry) -> int:
+    for kind, doc in KINDS.items():
+        stages = [s for s in registry.stages() if s.kind == kind]
+        if not stages:
+            continue
+        print(f"\n{kind}: {doc}")
+        for s in stages:
+            print(f"  {s.key()}  {s.describe()}")
+            for label, ports in (("in ", s.inputs), ("out", s.outputs)):
+                for port, p in ports.items():
+                    opt = " (optional)" if p.optional else ""
+                    print(f"      {label} {port}: {p.type.type_name}{opt}  {p.doc}")
+            for fname, f in s.Params.model_fields.items():
+                default = "required" if f.is_required() else repr(f.default)
+                ann = getattr(f.annotation, "__name__", str(f.annotation))
+                print(f"      param {fname}: {ann} = {default}  {f.description or ''}")
+    return 0
+
+
+def _run_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="NODE.PARAM=VALUE",
+        help="override a parameter, a node's variant (NODE.plugin=NAME) or a wire (NODE.inputs.PORT=SRC.PORT)",
+    )
+    p.add_argument(
+        "--executor",
+        choices=["sequential", "process"],
+        default="sequential",
+        help="how per-frame work is mapped (default: sequential)",
+    )
+    p.add_argument("--workers", type=int, default=0, help="process pool size (0: one per core)")
+
+
+def cmd_run(args: argparse.Namespace, registry: Registry) -> int:
+    pipeline, warnings = load_pipeline(_pipeline_path(args.pipeline), registry, args.overrides, args.data)
+    for w in warnings:
+        print(f"warning: {w}", file=sys.stderr)
+    return _execute(pipeline, Path(args.out), registry, args)
+
+
+def _execute(pipeline: Pipeline, out: Path, registry: Registry, args: argparse.Namespace) -> int:
+    executor = make_executor(args.executor, args.workers)
+    try:
+        run_pipeline(pipeline, out, registry, executor)
+    finally:
+        executor.close()
+    print(f"\nrun written to {out} (review: kinehull review {out}; view: kinehull view {out})")
+    return 0
+
+
+def cmd_review(args: argparse.Namespace, registry: Registry) -> int:
+    print(review_text(Path(args.run)))
+    return 0
+
+
+def cmd_replay(args: argparse.Namespace, registry: Registry) -> int:
+    executor = make_executor(args.executor, args.workers)
+    try:
+        _, warnings = replay(Path(args.run), args.start, Path(args.out), registry, args.overrides, executor)
+    finally:
+        executor.close()
+    for w in warnings:
+        print(f"warning: {w}", file=sys.stderr)
+    print(f"\nreplay written to {args.out}")
+    return 0
+
+
+def cmd_view(args: argparse.Namespace, registry: Registry) -> int:
+    rrd = Path(args.run) / "run.rrd"
+    if not rrd.is_file():
+        raise ReviewError(f"{rrd}: no rerun recording here")
+    web = args.web or not has_display()
+    cmd = view_command(rrd, web, args.port)
+    if args.print_only:
+        print(" ".join(cmd))
+        return 0
+    if web:
+        print(
+            f"no display found: serving the web viewer on http://127.0.0.1:{args.port} (Ctrl-C to stop)\n"
+            f"or open {rrd} with a rerun viewer elsewhere: rerun {rrd}"
+        )
+    try:
+        return subprocess.call(cmd, env=viewer_env())
+    except KeyboardInterrupt:
+        return 0
+
+
+def cmd_demo(args: argparse.Namespace, registry: Registry) -> int:
+    path = PIPELINES / DEMO_PIPELINE
+    if not path.is_file():
+        raise PipelineError(f"{path}: the demo pipeline is missing (kinehull must run from a source checkout)")
+    pipeline, _ = load_pipeline(path, registry, args.overrides)
+    _execute(pipeline, Path(args.out), registry, args)
+    print()
+    print(review_text(Path(args.out)))
+    return 0
+
+
+def build_parser(registry: Registry) -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="kinehull", description="Shape, kinematics and motion from multi-camera silhouettes."
+    )
+    parser.add_argument("--version", action="version", version=f"kinehull {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("plugins", help="list every registered stage variant with its ports and parameters")
+    p.set_defaults(func=cmd_plugins)
+
+    p = sub.add_parser("run", help="run a pipeline file")
+    p.add_argument("pipeline", help="pipeline file, or the name of a shipped one (visual_hull)")
+    p.add_argument("--out", required=True, help="run directory to write")
+    p.add_argument("--data", type=Path, help="run on an EasyMocap-layout capture in place of the built-in source")
+    _run_args(p)
+    p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("review", help="what each stage of a run did")
+    p.add_argument("run")
+    p.set_defaults(func=cmd_review)
+
+    p = sub.add_parser("replay", help="re-run a recorded run from one node on, with overrides")
+    p.add_argument("run")
+    p.add_argument("--from", dest="start", required=True, help="first node to re-run")
+    p.add_argument("--out", required=True)
+    _run_args(p)
+    p.set_defaults(func=cmd_replay)
+
+    p = sub.add_parser("view", help="open a run in the rerun viewer (web viewer on loopback without a display)")
+    p.add_argument("run")
+    p.add_argument("--web", action="store_true", help="serve the web viewer even if a display exists")
+    p.add_argument("--port", type=int, default=9090)
+    p.add_argument("--print-only", action="store_true", help="print the viewer command instead of running it")
+    p.set_defaults(func=cmd_view)
+
+    p = sub.add_parser("demo", help="the main job on the built-in synthetic capture, start to finish")
+    p.add_argument("--out", default="runs/demo")
+    _run_args(p)
+    p.set_defaults(func=cmd_demo)
+
+    registry.add_commands(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    try:
+        registry = load_registry()
+        args = build_parser(registry).parse_args(argv)
+        if getattr(args, "func", None) is None:
+            return 2
+        if args.func in (cmd_plugins, cmd_run, cmd_review, cmd_replay, cmd_view, cmd_demo):
+            return int(args.func(args, registry))
+        return int(args.func(args))
+    except (PipelineError, RegistryError, ReviewError, CaptureError) as exc:
+        print(f"kinehull: error: {exc}", file=sys.stderr)
+        return 2
+    except RunError as exc:
+        print(
+            f"kinehull: error: {exc}\n(the recording up to the failure is kept; see kinehull review)", file=sys.stderr
+        )
+        return 1
+    except KeyboardInterrupt:
+        print("kinehull: interrupted; what finished is recorded", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

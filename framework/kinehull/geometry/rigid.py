@@ -1,0 +1,47 @@
+"""Rigid motions as 4x4 matrices and 6-vectors ``(rotation vector, translation)``."""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+
+def to_matrix(R: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """R: (3, 3), t: (3,) -> (4, 4) homogeneous motion ``X -> R X + t``."""
+    M = np.eye(4)
+    M[:3, :3] = R
+    M[:3, 3] = t
+    return M
+
+
+def from_params(p: np.ndarray) -> np.ndarray:
+    """p: (6,) ``(rotvec, t)`` -> (4, 4)."""
+    return to_matrix(Rotation.from_rotvec(p[:3]).as_matrix(), p[3:6])
+
+
+def to_params(M: np.ndarray) -> np.ndarray:
+    """M: (4, 4) -> (6,) ``(rotvec, t)``."""
+    return np.concatenate([Rotation.from_matrix(M[:3, :3]).as_rotvec(), M[:3, 3]])
+
+
+def apply(M: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """M: (4, 4), points: (N, 3) -> (N, 3)."""
+    return points @ M[:3, :3].T + M[:3, 3]
+
+
+def invert(M: np.ndarray) -> np.ndarray:
+    """Inverse of a rigid (4, 4) motion."""
+    R = M[:3, :3]
+    return to_matrix(R.T, -R.T @ M[:3, 3])
+
+
+def rotation_angle_deg(R: np.ndarray) -> np.ndarray:
+    """R: (..., 3, 3) -> (...,) rotation angle in degrees."""
+    tr = np.trace(R, axis1=-2, axis2=-1)
+    return np.degrees(np.arccos(np.clip((tr - 1) / 2, -1.0, 1.0)))
+
+
+def motion_error(M_est: np.ndarray, M_true: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """M_est, M_true: (..., 4, 4) -> rotation error (deg) and translation error (same unit as t)."""
+    dR = np.swapaxes(M_est[..., :3, :3], -1, -2) @ M_true[..., :3, :3]
+    return rotation_angle_deg(dR), np.linalg.norm(M_est[..., :3, 3] - M_true[..., :3, 3], axis=-1)

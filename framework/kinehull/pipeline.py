@@ -1,0 +1,310 @@
+"""Pipeline files (TOML): nodes with a plugin, parameters and wired inputs, validated before any run.
+
+[pipeline]
+name = "visual_hull"
+
+[nodes.source]
+kind = "source"
+plugin = "studio"
+
+[nodes.hull]
+kind = "hull"
+plugin = "voxel-carving"
+inputs = { sequence = "source.sequence" }
+params = { resolution = 64 }
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import math
+import tomllib
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from graphlib import CycleError, TopologicalSorter
+from pathlib import Path
+from typing import Any
+
+from pydantic import BaseModel, ConfigDict, ValidationError
+
+from kinehull.registry import Registry, RegistryError
+from kinehull.stage import Params, Slot, Stage
+
+
+class PipelineError(ValueError):
+    """The pipeline file (or an override) is invalid; the message names the node and field."""
+
+
+class NodeSpec(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    kind: str
+    plugin: str
+    params: dict[str, Any] = {}
+    inputs: dict[str, str] = {}
+
+
+class PipelineInfo(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    name: str = "pipeline"
+    description: str = ""
+    seed: int = 0
+
+
+class PipelineSpec(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    pipeline: PipelineInfo = PipelineInfo()
+    nodes: dict[str, NodeSpec]
+
+
+@dataclass
+class Node:
+    """A validated node: its stage class, parameters and inputs as ``port -> (node, port)``."""
+
+    name: str
+    stage: type[Stage]
+    params: Params
+    inputs: dict[str, tuple[str, str]]
+
+    @property
+    def label(self) -> str:
+        return f"node {self.name!r} ({self.stage.key()})"
+
+
+@dataclass
+class Pipeline:
+    info: PipelineInfo
+    nodes: dict[str, Node]
+    order: list[str] = field(default_factory=list)
+
+    def downstream(self, start: str) -> list[str]:
+        """``start`` and every node that depends on it, in run order."""
+        hit = {start}
+        for name in self.order:
+            if any(src in hit for src, _ in self.nodes[name].inputs.values()):
+                hit.add(name)
+        return [n for n in self.order if n in hit]
+
+    def to_toml(self) -> str:
+        """The resolved pipeline (every parameter, defaults included) as TOML."""
+        lines = ["[pipeline]", *(f"{k} = {_toml_value(v)}" for k, v in self.info.model_dump().items())]
+        for name in self.order:
+            node = self.nodes[name]
+            lines += [
+                "",
+                f"[nodes.{_toml_key(name)}]",
+                f"kind = {_toml_value(node.stage.kind)}",
+                f"plugin = {_toml_value(node.stage.name)}",
+            ]
+            if node.inputs:
+                wiring = {port: f"{src}.{out}" for port, (src, out) in node.inputs.items()}
+                lines.append(f"inputs = {_toml_value(wiring)}")
+            lines.append(f"params = {_toml_value(node.params.model_dump(mode='json'))}")
+        return "\n".join(lines) + "\n"
+
+
+def _toml_key(key: str) -> str:
+    return key if key.replace("_", "").replace("-", "").isalnum() else json.dumps(key)
+
+
+def _toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        return ("nan" if math.isnan(v) else ("inf" if v > 0 else "-inf")) if not math.isfinite(v) else repr(v)
+    if isinstance(v, str):
+        return json.dumps(v)  # JSON string escapes are valid TOML basic-string escapes
+    if isinstance(v, list | tuple):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    if isinstance(v, dict):
+        return "{" + ", ".join(f"{_toml_key(k)} = {_toml_value(x)}" for k, x in v.items() if x is not None) + "}"
+    if v is None:
+        raise PipelineError("TOML has no null: leave the parameter out to get its default")
+    raise PipelineError(f"cannot write {type(v).__name__} value {v!r} to TOML")
+
+
+def read_pipeline_file(path: Path) -> dict[str, Any]:
+    """Raw TOML content of a pipeline file."""
+    path = Path(path)
+    if not path.is_file():
+        raise PipelineError(f"{path}: pipeline file not found")
+    try:
+        return tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise PipelineError(f"{path}: not valid TOML: {exc}") from None
+
+
+def parse_value(text: str) -> Any:
+    """A command-line value: TOML syntax (``96``, ``0.5``, ``true``, ``[1, 2]``) or else a plain string."""
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+def apply_overrides(raw: dict[str, Any], overrides: list[str]) -> list[str]:
+    """Apply ``node.param=value`` / ``node.plugin=variant`` / ``node.inputs.port=src.port`` in place.
+
+    Returns warnings (e.g. parameters dropped because the variant changed).
+    """
+    warnings = []
+    nodes = raw.setdefault("nodes", {})
+    for item in overrides:
+        key, sep, text = item.partition("=")
+        path = key.strip().split(".")
+        if not sep or len(path) < 2 or not all(path):
+            raise PipelineError(f"--set {item!r}: expected node.param=value or node.plugin=variant")
+        node_name, rest = path[0], path[1:]
+        if node_name not in nodes:
+            raise PipelineError(f"--set {item!r}: no node {node_name!r} (nodes: {', '.join(nodes)})")
+        node = nodes[node_name]
+        value = parse_value(text.strip())
+        if rest == ["plugin"]:
+            if node.get("plugin") != value and node.get("params"):
+                dropped = ", ".join(node["params"])
+                warnings.append(
+                    f"node {node_name!r}: variant changed to {value!r}; its file parameters "
+                    f"({dropped}) were dropped (set them again with --set)"
+                )
+                node["params"] = {}
+            node["plugin"] = value
+        elif rest[0] == "inputs" and len(rest) == 2:
+            node.setdefault("inputs", {})[rest[1]] = str(value)
+        elif rest == ["kind"]:
+            raise PipelineError(f"--set {item!r}: a node's kind cannot be changed")
+        else:
+            target = node.setdefault("params", {})
+            for part in rest[:-1]:
+                target = target.setdefault(part, {})
+                if not isinstance(target, dict):
+                    raise PipelineError(f"--set {item!r}: {part!r} is not a table of parameters")
+            target[rest[-1]] = value
+    return warnings
+
+
+def replace_source(raw: dict[str, Any], data_dir: Path) -> str:
+    """Point the pipeline's single source node at an EasyMocap capture on disk; returns its name."""
+    sources = [n for n, spec in raw.get("nodes", {}).items() if spec.get("kind") == "source"]
+    if len(sources) != 1:
+        raise PipelineError(f"--data needs exactly one source node, the pipeline has {len(sources)}: {sources}")
+    raw["nodes"][sources[0]].update(plugin="easymocap", params={"path": str(data_dir)})
+    return sources[0]
+
+
+def _format_validation(err: ValidationError) -> str:
+    parts = []
+    for e in err.errors():
+        loc = ".".join(str(x) for x in e["loc"]) or "(root)"
+        msg = "unknown parameter" if e["type"] == "extra_forbidden" else e["msg"]
+        got = "" if e["type"] in ("extra_forbidden", "missing") else f" (got {e.get('input')!r})"
+        parts.append(f"parameter '{loc}': {msg}{got}")
+    return "; ".join(parts)
+
+
+def validate_params(stage: type[Stage], params: dict[str, Any], where: str, registry: Registry) -> Params:
+    """The stage's parameter model built from ``params``; slots are checked against their kind."""
+    try:
+        model = stage.Params.model_validate(params)
+    except ValidationError as err:
+        raise PipelineError(f"{where} ({stage.key()}): {_format_validation(err)}") from None
+    for field_name, kind in stage.slots.items():
+        slot = getattr(model, field_name)
+        if not isinstance(slot, Slot):
+            raise PipelineError(f"{where} ({stage.key()}): slot {field_name!r} must be a table with a 'plugin'")
+        try:
+            sub = registry.get(kind, slot.plugin)
+        except RegistryError as exc:
+            raise PipelineError(f"{where} slot {field_name!r}: {exc}") from None
+        resolved = validate_params(sub, slot.params, f"{where} slot {field_name!r}", registry)
+        model = model.model_copy(update={field_name: Slot(plugin=slot.plugin, **resolved.model_dump())})
+    return model
+
+
+def build_pipeline(raw: dict[str, Any], registry: Registry, source: str = "pipeline") -> Pipeline:
+    """Validate a raw pipeline dict completely (plugins, parameters, ports, types, cycles)."""
+    try:
+        spec = PipelineSpec.model_validate(raw)
+    except ValidationError as err:
+        first = err.errors()[0]
+        loc = ".".join(str(x) for x in first["loc"])
+        raise PipelineError(f"{source}: '{loc}': {first['msg']}") from None
+    if not spec.nodes:
+        raise PipelineError(f"{source}: the pipeline has no nodes")
+    errors: list[str] = []
+    nodes: dict[str, Node] = {}
+    for name, ns in spec.nodes.items():
+        try:
+            stage = registry.get(ns.kind, ns.plugin)
+            params = validate_params(stage, ns.params, f"node {name!r}", registry)
+        except (RegistryError, PipelineError) as exc:
+            errors.append(str(exc) if isinstance(exc, PipelineError) else f"node {name!r}: {exc}")
+            continue
+        nodes[name] = Node(name, stage, params, {})
+    for name, node in nodes.items():
+        errors += _wire(node, spec.nodes[name].inputs, nodes, spec)
+    if errors:
+        raise PipelineError(
+            f"{source}: "
+            + ("\n  ".join(errors) if len(errors) == 1 else f"{len(errors)} problems:\n  " + "\n  ".join(errors))
+        )
+    graph = {n: {src for src, _ in node.inputs.values()} for n, node in nodes.items()}
+    try:
+        order = list(TopologicalSorter(graph).static_order())
+    except CycleError as exc:
+        cycle = " -> ".join(exc.args[1])
+        raise PipelineError(f"{source}: the pipeline has a cycle: {cycle}") from None
+    return Pipeline(spec.pipeline, nodes, order)
+
+
+def _wire(node: Node, wiring: dict[str, str], nodes: dict[str, Node], spec: PipelineSpec) -> list[str]:
+    errors = []
+    stage = node.stage
+    for port in wiring:
+        if port not in stage.inputs:
+            errors.append(f"{node.label}: no input port {port!r} (inputs: {', '.join(stage.inputs) or 'none'})")
+    for port, want in stage.inputs.items():
+        ref = wiring.get(port)
+        if ref is None:
+            if not want.optional:
+                errors.append(f"{node.label}: input {port!r} ({want.type.type_name}) is not connected")
+            continue
+        src_name, dot, src_port = ref.partition(".")
+        if not dot or src_name not in spec.nodes:
+            errors.append(
+                f"{node.label}: input {port!r} = {ref!r} does not name 'node.port' of an existing node "
+                f"(nodes: {', '.join(spec.nodes)})"
+            )
+            continue
+        if src_name not in nodes:
+            continue  # that node's own error is already reported
+        src = nodes[src_name]
+        have = src.stage.outputs.get(src_port)
+        if have is None:
+            errors.append(
+                f"{node.label}: input {port!r} = {ref!r}, but {src.label} has no output {src_port!r} "
+                f"(outputs: {', '.join(src.stage.outputs)})"
+            )
+        elif not issubclass(have.type, want.type):
+            errors.append(
+                f"{node.label}: input {port!r} expects {want.type.type_name}, but {ref!r} gives {have.type.type_name}"
+            )
+        else:
+            node.inputs[port] = (src_name, src_port)
+    return errors
+
+
+def load_pipeline(
+    path: Path,
+    registry: Registry,
+    overrides: Sequence[str] = (),
+    data_dir: Path | None = None,
+) -> tuple[Pipeline, list[str]]:
+    """Read, override and validate a pipeline file. Returns the pipeline and any warnings."""
+    raw = copy.deepcopy(read_pipeline_file(path))
+    warnings = []
+    if data_dir is not None:
+        replace_source(raw, Path(data_dir))
+    warnings += apply_overrides(raw, list(overrides))
+    return build_pipeline(raw, registry, str(path)), warnings

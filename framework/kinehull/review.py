@@ -1,0 +1,121 @@
+"""Reading a run directory back: the review table, and replay from any node."""
+
+from __future__ import annotations
+
+import copy
+import tomllib
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from kinehull.artifacts import Artifact, Metrics
+from kinehull.executor import Executor
+from kinehull.pipeline import PipelineError, apply_overrides, build_pipeline
+from kinehull.recording.mcap_store import RunRecord, read_run
+from kinehull.registry import Registry
+from kinehull.runner import RunResult, run_pipeline
+
+
+class ReviewError(ValueError):
+    """The run directory is missing or unreadable; names the file."""
+
+
+def open_run(run_dir: Path) -> RunRecord:
+    path = Path(run_dir) / "run.mcap"
+    if not path.is_file():
+        raise ReviewError(f"{path}: no recording here (is {run_dir} a kinehull run directory?)")
+    return read_run(path)
+
+
+def _short_params(params: dict[str, Any], limit: int = 48) -> str:
+    text = ", ".join(f"{k}={v}" for k, v in params.items() if not isinstance(v, dict | list))
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def review_text(run_dir: Path) -> str:
+    """The review table of a run: node, variant, key params, time, memory, outputs; then metrics."""
+    rec = open_run(run_dir)
+    lines = [
+        f"run {run_dir}  pipeline {rec.run.get('pipeline', '?')}  started {rec.run.get('started', '?')}  "
+        f"status {rec.status}" + ("  (recording cut short: read up to the last finished node)" if rec.truncated else "")
+    ]
+    if rec.run.get("replayed_from"):
+        lines.append(f"replayed from {rec.run['replayed_from']}")
+    header = ("node", "variant", "params", "status", "wall s", "peak MB", "outputs")
+    rows = []
+    for name, info in rec.nodes.items():
+        outputs = info.get("outputs") or {}
+        out_text = "; ".join(f"{p}: {s}" for p, s in outputs.items()) or info.get("error", "")
+        rows.append(
+            (
+                name,
+                f"{info['kind']}/{info['plugin']}",
+                _short_params(info.get("params", {})),
+                info.get("status", "?"),
+                f"{info.get('wall_s', 0):.2f}",
+                f"{info.get('peak_mb', 0):.0f}",
+                out_text,
+            )
+        )
+    widths = [max(len(str(r[i])) for r in [header, *rows]) for i in range(len(header) - 1)]
+    for r in [header, *rows]:
+        lines.append("  ".join(str(c).ljust(w) for c, w in zip(r[:-1], widths)) + "  " + r[-1])
+    for name, port, _ in _metric_outputs(rec):
+        metrics = rec.output(name, port)
+        assert isinstance(metrics, Metrics)
+        lines.append(f"\nmetrics of {name}.{port}:")
+        lines += [f"  {k:<36} {v:.4g}" for k, v in metrics.scalars.items()]
+    return "\n".join(lines)
+
+
+def _metric_outputs(rec: RunRecord) -> list[tuple[str, str, str]]:
+    out = []
+    for topic, meta in rec.channels.items():
+        if meta.get("artifact") == "Metrics" and "/iterations/" not in topic:
+            if rec.nodes.get(meta["node"], {}).get("status") in ("ok", "replayed"):
+                out.append((meta["node"], meta["port"], topic))
+    return out
+
+
+def replay(
+    run_dir: Path,
+    start: str,
+    out_dir: Path,
+    registry: Registry,
+    overrides: Sequence[str] = (),
+    executor: Executor | None = None,
+) -> tuple[RunResult, list[str]]:
+    """Re-run ``start`` and everything downstream of it, loading every other node's outputs from the
+    recording of ``run_dir``; ``overrides`` as for ``kinehull run --set``."""
+    run_dir, out_dir = Path(run_dir), Path(out_dir)
+    if run_dir.resolve() == out_dir.resolve():
+        raise ReviewError("replay needs a new --out directory: it reads the original run while writing")
+    rec = open_run(run_dir)
+    toml_text = rec.run.get("pipeline_toml")
+    if not toml_text:
+        raise ReviewError(f"{run_dir / 'run.mcap'}: holds no pipeline record")
+    raw = tomllib.loads(toml_text)
+    if start not in raw.get("nodes", {}):
+        raise PipelineError(f"replay --from {start!r}: no such node (nodes: {', '.join(raw.get('nodes', {}))})")
+    raw = copy.deepcopy(raw)
+    warnings = apply_overrides(raw, list(overrides))
+    pipeline = build_pipeline(raw, registry, f"{run_dir}/pipeline.toml")
+    rerun_nodes = set(pipeline.downstream(start))
+    preloaded: dict[str, dict[str, Artifact | None]] = {}
+    for name in pipeline.order:
+        if name in rerun_nodes:
+            continue
+        node = pipeline.nodes[name]
+        info = rec.nodes.get(name, {})
+        outputs: dict[str, Artifact | None] = {}
+        for port in node.stage.outputs:
+            if port in info.get("outputs", {}) and info["outputs"][port] is None:
+                outputs[port] = None
+                continue
+            try:
+                outputs[port] = rec.output(name, port)
+            except KeyError as exc:
+                raise ReviewError(f"cannot replay from {start!r}: upstream {exc.args[0]}") from None
+        preloaded[name] = outputs
+    result = run_pipeline(pipeline, out_dir, registry, executor, preloaded=preloaded, replayed_from=str(run_dir))
+    return result, warnings

@@ -1,0 +1,247 @@
+"""Runs a validated pipeline in dependency order, recording every output to MCAP and rerun."""
+
+from __future__ import annotations
+
+import json
+import platform
+import shutil
+import time
+import uuid
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+from kinehull.artifacts import Artifact
+from kinehull.executor import Executor, SequentialExecutor
+from kinehull.pipeline import Node, Pipeline
+from kinehull.progress import Progress
+from kinehull.recording.mcap_store import McapRecorder
+from kinehull.recording.rerun_log import RerunRecorder
+from kinehull.registry import Registry, package_versions
+from kinehull.stage import Context, Slot, Stage
+
+RUN_FILES = ("run.mcap", "run.rrd", "pipeline.toml", "artifacts")
+
+
+class RunError(RuntimeError):
+    """A stage failed; names the node and plugin. The recording up to the failure stays readable."""
+
+    def __init__(self, node: Node, exc: BaseException) -> None:
+        self.node = node.name
+        self.plugin = node.stage.key()
+        super().__init__(f"{node.label} failed: {type(exc).__name__}: {exc}")
+
+
+@dataclass
+class NodeResult:
+    status: str
+    wall_s: float = 0.0
+    peak_mb: float = 0.0
+    record_s: float = 0.0
+    outputs: dict[str, Artifact | None] = field(default_factory=dict)
+
+
+@dataclass
+class RunResult:
+    out_dir: Path
+    nodes: dict[str, NodeResult]
+
+    def output(self, node: str, port: str) -> Artifact | None:
+        return self.nodes[node].outputs[port]
+
+
+def _reset_peak_memory() -> None:
+    try:  # Linux: "5" resets the peak resident set size (VmHWM) of this process
+        Path("/proc/self/clear_refs").write_text("5")
+    except OSError:
+        pass
+
+
+def _peak_memory_mb() -> float:
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) / 1024
+    except OSError:
+        pass
+    import resource
+
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+
+def prepare_run_dir(out_dir: Path) -> None:
+    """Create ``out_dir``, replacing the files of an earlier run there (and nothing else)."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    for name in RUN_FILES:
+        p = out_dir / name
+        if p.is_dir():
+            shutil.rmtree(p)
+        elif p.exists():
+            p.unlink()
+    (out_dir / "artifacts").mkdir()
+
+
+def run_pipeline(
+    pipeline: Pipeline,
+    out_dir: Path,
+    registry: Registry,
+    executor: Executor | None = None,
+    preloaded: dict[str, dict[str, Artifact | None]] | None = None,
+    progress: Callable[[str, str, int, int], None] | None = None,
+    log: Callable[[str], None] = print,
+    replayed_from: str | None = None,
+) -> RunResult:
+    """Run every node (those in ``preloaded`` are taken as given and only re-recorded).
+
+    Raises RunError when a stage fails, KeyboardInterrupt is passed on; both after closing the
+    recordings with what finished.
+    """
+    out_dir = Path(out_dir)
+    executor = executor or SequentialExecutor()
+    progress = progress or Progress()
+    preloaded = preloaded or {}
+    prepare_run_dir(out_dir)
+    toml_text = pipeline.to_toml()
+    (out_dir / "pipeline.toml").write_text(toml_text)
+    run_id = str(uuid.uuid4())
+    run_meta = {
+        "run_id": run_id,
+        "pipeline": pipeline.info.name,
+        "pipeline_toml": toml_text,
+        "started": datetime.now(UTC).isoformat(timespec="seconds"),
+        "python": platform.python_version(),
+        "platform": platform.platform(),
+        "packages": json.dumps(package_versions()),
+        "plugins": json.dumps(registry.distributions()),
+        "replayed_from": replayed_from or "",
+    }
+    mcap = McapRecorder(out_dir / "run.mcap", run_meta)
+    rrd = RerunRecorder(out_dir / "run.rrd", run_id)
+
+    def record_iteration(node: str, iteration: int, outputs: dict[str, Artifact]) -> None:
+        for port, art in outputs.items():
+            mcap.write_artifact(node, port, art, iteration)
+            rrd.write_artifact(node, port, art, iteration)
+
+    def make_stage(kind: str, slot: Slot) -> Stage:
+        stage = registry.get(kind, slot.plugin)
+        return stage(stage.Params.model_validate(slot.params))
+
+    results: dict[str, NodeResult] = {}
+    status = "ok"
+    try:
+        for name in pipeline.order:
+            node = pipeline.nodes[name]
+            inputs = {port: results[src].outputs[out] for port, (src, out) in node.inputs.items()}
+            if name in preloaded:
+                result = NodeResult("replayed", outputs=preloaded[name])
+                log(f"{node.label}: loaded from {replayed_from}")
+            else:
+                log(f"{node.label}: running")
+                ctx = Context(
+                    name,
+                    out_dir / "artifacts",
+                    executor.map,
+                    progress,
+                    record_iteration,
+                    make_stage,
+                    pipeline.info.seed,
+                )
+                result = _run_stage(node, ctx, inputs, executor, mcap)
+            t0 = time.perf_counter()
+            summaries = {}
+            for port, art in result.outputs.items():
+                summaries[port] = None if art is None else art.summary()
+                if art is not None:
+                    mcap.write_artifact(name, port, art)
+                    rrd.write_artifact(name, port, art)
+            result.record_s = time.perf_counter() - t0
+            info = _node_info(node, result, summaries)
+            mcap.write_node(name, info)
+            rrd.write_node(name, _node_markdown(node, result, summaries))
+            results[name] = result
+            if result.status == "ok":
+                log(
+                    f"  done in {result.wall_s:.2f} s (recording {result.record_s:.2f} s, peak {result.peak_mb:.0f} MB)"
+                )
+            for port, text in summaries.items():
+                log(f"  {port}: {text}")
+    except KeyboardInterrupt:
+        status = "interrupted"
+        raise
+    except RunError:
+        status = "failed"
+        raise
+    finally:
+        mcap.close(status)
+        rrd.close()
+    return RunResult(out_dir, results)
+
+
+def _run_stage(node: Node, ctx: Context, inputs: dict[str, Any], executor: Executor, mcap: McapRecorder) -> NodeResult:
+    stage = node.stage(node.params)
+    _reset_peak_memory()
+    t0 = time.perf_counter()
+    try:
+        outputs = stage.run(ctx, **inputs)
+        _check_outputs(node, outputs)
+        for art in outputs.values():
+            if art is not None:
+                art.prepare(executor.map)
+    except BaseException as exc:
+        wall = time.perf_counter() - t0
+        interrupted = isinstance(exc, KeyboardInterrupt)
+        mcap.write_node(
+            node.name,
+            {
+                "kind": node.stage.kind,
+                "plugin": node.stage.name,
+                "params": node.params.model_dump(mode="json"),
+                "status": "interrupted" if interrupted else "failed",
+                "wall_s": wall,
+                "error": f"{type(exc).__name__}: {exc}",
+            },
+        )
+        if interrupted:
+            raise
+        raise RunError(node, exc) from exc
+    return NodeResult("ok", time.perf_counter() - t0, _peak_memory_mb(), outputs=outputs)
+
+
+def _check_outputs(node: Node, outputs: Any) -> None:
+    if not isinstance(outputs, dict):
+        raise TypeError(f"run() returned {type(outputs).__name__}, expected a dict of outputs")
+    declared = node.stage.outputs
+    if set(outputs) != set(declared):
+        raise TypeError(f"run() returned outputs {sorted(outputs)}, the stage declares {sorted(declared)}")
+    for port, art in outputs.items():
+        want = declared[port]
+        if art is None and not want.optional:
+            raise TypeError(f"output {port!r} is None but is not optional")
+        if art is not None and not isinstance(art, want.type):
+            raise TypeError(f"output {port!r} is {type(art).__name__}, declared {want.type.type_name}")
+
+
+def _node_info(node: Node, result: NodeResult, summaries: dict[str, str | None]) -> dict[str, Any]:
+    return {
+        "kind": node.stage.kind,
+        "plugin": node.stage.name,
+        "params": node.params.model_dump(mode="json"),
+        "inputs": {p: f"{s}.{o}" for p, (s, o) in node.inputs.items()},
+        "status": result.status,
+        "wall_s": result.wall_s,
+        "peak_mb": result.peak_mb,
+        "record_s": result.record_s,
+        "outputs": summaries,
+    }
+
+
+def _node_markdown(node: Node, result: NodeResult, summaries: dict[str, str | None]) -> str:
+    params = "\n".join(f"- `{k}` = `{v}`" for k, v in node.params.model_dump(mode="json").items())
+    outs = "\n".join(f"- **{p}**: {s}" for p, s in summaries.items())
+    return (
+        f"# {node.name}: {node.stage.key()}\n\nstatus {result.status}, {result.wall_s:.2f} s, "
+        f"peak {result.peak_mb:.0f} MB\n\n## Parameters\n{params or '(none)'}\n\n## Outputs\n{outs}\n"
+    )

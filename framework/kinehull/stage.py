@@ -1,0 +1,154 @@
+"""Stage variants: a kind, a name, typed ports, a pydantic parameter model and a ``run`` method."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, ClassVar, TypeVar
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict
+
+from kinehull.artifacts import Artifact
+
+T = TypeVar("T")
+R = TypeVar("R")
+
+#: Stage kinds known to the framework; a variant must declare one of them.
+KINDS: dict[str, str] = {
+    "source": "produces a multi-view sequence (from disk, background subtraction or the studio)",
+    "csp": "extracts coloured surface points (and bounding edges) per frame",
+    "aligner": "estimates rigid motions of point sets across frames (temporal SFS)",
+    "initializer": "initial segmentation of points into parts (motion clustering, dominant motion)",
+    "refiner": "re-segments points given motions (SCR / TCR rules)",
+    "segmentation": "composite: iterates an aligner and a refiner until convergence (EM loop)",
+    "joints": "articulation points (and hinge axes) from part motions",
+    "model": "builds an articulated body model",
+    "tracker": "fits the articulated model to new video",
+    "hull": "builds voxel visual hulls",
+    "evaluator": "compares results with ground truth and records metrics",
+    "exporter": "writes artifacts to files (PLY, JSON)",
+}
+
+
+class Params(BaseModel):
+    """Base of every stage's parameters: unknown fields are errors, values are validated on assignment."""
+
+    model_config = ConfigDict(extra="forbid", validate_assignment=True, frozen=True)
+
+
+class NoParams(Params):
+    """A stage without parameters."""
+
+
+_ParamsBase = Params  # inside Stage, ``Params`` names the variant's own model
+
+
+class Slot(BaseModel):
+    """A sub-stage chosen in a composite stage's parameters: ``{plugin = "name", <its params>...}``."""
+
+    model_config = ConfigDict(extra="allow", frozen=True)
+    plugin: str
+
+    @property
+    def params(self) -> dict[str, Any]:
+        return dict(self.model_extra or {})
+
+
+@dataclass(frozen=True)
+class Port:
+    """A typed stage input or output. ``optional`` inputs may be left unwired or receive None."""
+
+    type: type[Artifact]
+    doc: str = ""
+    optional: bool = False
+
+
+class StageError(RuntimeError):
+    """A stage failed in a way it can explain (bad input data, no convergence...)."""
+
+
+class Context:
+    """What a running stage may use: its node name, executor, progress, files and iteration log."""
+
+    def __init__(
+        self,
+        node: str,
+        artifact_dir: Path,
+        map_fn: Callable[[Callable[[Any], Any], Sequence[Any]], list[Any]],
+        progress_fn: Callable[[str, str, int, int], None],
+        iteration_fn: Callable[[str, int, dict[str, Artifact]], None],
+        make_stage: Callable[[str, Slot], Stage],
+        seed: int = 0,
+    ) -> None:
+        self.node = node
+        self.artifact_dir = artifact_dir
+        self._map = map_fn
+        self._progress = progress_fn
+        self._iteration = iteration_fn
+        self._make_stage = make_stage
+        self.seed = seed
+
+    def map(self, fn: Callable[[T], R], items: Sequence[T], desc: str = "") -> list[R]:
+        """``[fn(x) for x in items]`` through the run's executor (``fn`` picklable for process pools)."""
+        items = list(items)
+        self.progress(desc, 0, len(items))
+        out = self._map(fn, items)
+        self.progress(desc, len(items), len(items))
+        return out
+
+    def progress(self, desc: str, done: int, total: int) -> None:
+        """Report progress of a long loop (shown on the terminal)."""
+        self._progress(self.node, desc, done, total)
+
+    def track(self, items: Iterable[T], total: int, desc: str = "") -> Iterable[T]:
+        """Iterate ``items`` reporting progress after each one."""
+        self.progress(desc, 0, total)
+        for i, item in enumerate(items, 1):
+            yield item
+            self.progress(desc, i, total)
+
+    def record_iteration(self, iteration: int, outputs: dict[str, Artifact]) -> None:
+        """Record a composite stage's intermediate outputs for one iteration."""
+        self._iteration(self.node, iteration, outputs)
+
+    def make_stage(self, kind: str, slot: Slot) -> Stage:
+        """Instantiate a sub-stage chosen in a slot (already validated at load time)."""
+        return self._make_stage(kind, slot)
+
+    def rng(self, salt: int = 0) -> np.random.Generator:
+        """A generator seeded from the run's seed, the node name and ``salt``."""
+        return np.random.default_rng([self.seed, salt, *self.node.encode()])
+
+
+class Stage:
+    """Base class of a stage variant.
+
+    Subclasses set ``kind`` (one of ``KINDS``), ``name`` (the variant, e.g. ``dominant-motion``),
+    ``inputs`` / ``outputs`` (port name to ``Port``), ``Params`` (a ``Params`` subclass), and
+    ``slots`` (parameter field name to the kind of sub-stage it selects, for composite stages);
+    then implement ``run(ctx, **inputs) -> {output port: artifact}``.
+    """
+
+    kind: ClassVar[str]
+    name: ClassVar[str]
+    inputs: ClassVar[dict[str, Port]] = {}
+    outputs: ClassVar[dict[str, Port]] = {}
+    Params: ClassVar[type[Params]] = NoParams
+    slots: ClassVar[dict[str, str]] = {}
+
+    def __init__(self, params: _ParamsBase) -> None:
+        self.params = params
+
+    @classmethod
+    def key(cls) -> str:
+        return f"{cls.kind}/{cls.name}"
+
+    @classmethod
+    def describe(cls) -> str:
+        """First line of the docstring."""
+        return (cls.__doc__ or "").strip().splitlines()[0] if cls.__doc__ else ""
+
+    def run(self, ctx: Context, **inputs: Any) -> dict[str, Artifact | None]:
+        raise NotImplementedError

@@ -1,0 +1,14 @@
+"""kinehull's built-in stage variants. They register through the ``kinehull.plugins`` entry point,
+exactly as a third-party package would."""
+
+from kinehull.hookspec import hookimpl
+
+
+@hookimpl
+def kinehull_register_stages(register):  # type: ignore[no-untyped-def]
+    from kinehull_plugins.exporters.ply import HullPly
+    from kinehull_plugins.hull.plugin import VoxelCarving
+    from kinehull_plugins.sources.easymocap import EasyMocapSource
+
+    for stage in (EasyMocapSource, VoxelCarving, HullPly):
+        register(stage)

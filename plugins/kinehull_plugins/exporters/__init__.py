@@ -1,0 +1,1 @@
+"""Exporters: write artifacts to files users open elsewhere."""

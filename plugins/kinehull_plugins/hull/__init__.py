@@ -1,0 +1,1 @@
+"""Hull builders: voxel visual hulls carved from silhouettes."""

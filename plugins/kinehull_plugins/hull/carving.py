@@ -1,0 +1,110 @@
+"""Voxel visual hull: keep the voxels whose centre projects inside every silhouette."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from kinehull.geometry.camera import Camera
+
+_CHUNK = 1 << 20  # voxels projected at once: bounds memory at ~100 MB whatever the resolution
+
+
+@dataclass(frozen=True)
+class Grid:
+    """A regular voxel grid.
+
+    origin: (3,) centre of voxel (0, 0, 0), metres.
+    voxel_size: edge length, metres.
+    shape: (nx, ny, nz).
+    """
+
+    origin: np.ndarray
+    voxel_size: float
+    shape: tuple[int, int, int]
+
+    @staticmethod
+    def from_bounds(bounds: np.ndarray, resolution: int) -> Grid:
+        """bounds: (2, 3) min and max corners; resolution: voxels along the longest axis."""
+        bounds = np.asarray(bounds, dtype=np.float64)
+        extent = bounds[1] - bounds[0]
+        if np.any(extent <= 0):
+            raise ValueError(f"hull bounds {bounds.tolist()} have a non-positive extent")
+        size = float(extent.max() / resolution)
+        shape = tuple(int(n) for n in np.maximum(1, np.ceil(extent / size - 1e-9)))
+        return Grid(bounds[0] + size / 2, size, shape)  # type: ignore[arg-type]
+
+    def centres(self, start: int = 0, stop: int | None = None) -> np.ndarray:
+        """(M, 3) centres of voxels with flat (C-order) indices in ``[start, stop)``."""
+        stop = int(np.prod(self.shape)) if stop is None else stop
+        ijk = np.stack(np.unravel_index(np.arange(start, stop), self.shape), axis=1)
+        return self.origin + ijk * self.voxel_size
+
+    @property
+    def bounds(self) -> np.ndarray:
+        """(2, 3) outer corners of the grid."""
+        half = self.voxel_size / 2
+        return np.stack([self.origin - half, self.origin + (np.array(self.shape) - 1) * self.voxel_size + half])
+
+
+def sample_masks(camera: Camera, mask: np.ndarray, points: np.ndarray, outside: bool = False) -> np.ndarray:
+    """points: (N, 3) -> (N,) bool, True where the point projects onto a silhouette pixel.
+
+    mask: (H, W) bool. Points projecting outside the image (or behind the camera) get ``outside``.
+    """
+    uv = np.rint(camera.project(points))
+    ok = camera.in_image(uv)
+    result = np.full(len(points), outside)
+    idx = uv[ok].astype(np.intp)
+    result[ok] = mask[idx[:, 1], idx[:, 0]]
+    return result
+
+
+def carve(
+    cameras: Sequence[Camera], masks: Sequence[np.ndarray], grid: Grid, outside_keeps: bool = False
+) -> np.ndarray:
+    """Occupancy (nx, ny, nz) bool of the voxels whose centre is inside every silhouette.
+
+    masks: one (H, W) bool per camera. ``outside_keeps``: a voxel projecting outside an image is
+    not carved by that camera (for rigs where the object leaves some views).
+    """
+    if len(cameras) != len(masks):
+        raise ValueError(f"{len(cameras)} cameras but {len(masks)} silhouettes")
+    total = int(np.prod(grid.shape))
+    occupied = np.zeros(total, dtype=bool)
+    for start in range(0, total, _CHUNK):
+        stop = min(total, start + _CHUNK)
+        pts = grid.centres(start, stop)
+        alive = np.ones(len(pts), dtype=bool)
+        for cam, mask in zip(cameras, masks):
+            # Only the voxels still alive are projected: most are carved by the first views.
+            idx = np.flatnonzero(alive)
+            if idx.size == 0:
+                break
+            alive[idx] = sample_masks(cam, mask, pts[idx], outside_keeps)
+        occupied[start:stop] = alive
+    return occupied.reshape(grid.shape)
+
+
+def auto_bounds(
+    cameras: Sequence[Camera], masks: Sequence[np.ndarray], coarse: int = 48, margin: float = 0.08
+) -> np.ndarray:
+    """(2, 3) box around the object: a coarse carve inside the cameras' surrounding cube, padded.
+
+    The cube is centred on the mean camera centre with half-size the largest centre distance, so it
+    holds anything the rig surrounds. ``margin``: padding as a fraction of the found extent.
+    """
+    centres = np.stack([c.center for c in cameras])
+    mid = centres.mean(axis=0)
+    half = np.abs(centres - mid).max() or 1.0
+    grid = Grid.from_bounds(np.stack([mid - half, mid + half]), coarse)
+    occ = carve(cameras, masks, grid)
+    if not occ.any():
+        raise ValueError("the silhouettes share no common volume inside the camera rig (empty hull)")
+    ijk = np.argwhere(occ)
+    lo = grid.origin + (ijk.min(axis=0) - 1) * grid.voxel_size
+    hi = grid.origin + (ijk.max(axis=0) + 1) * grid.voxel_size
+    pad = (hi - lo) * margin
+    return np.stack([lo - pad, hi + pad])

@@ -1,0 +1,1 @@
+"""Silhouette sources: multi-view sequences from disk or from the synthetic studio."""

@@ -1,0 +1,80 @@
+"""Source stage: a capture on disk in the EasyMocap layout (see kinehull.io.easymocap)."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from pydantic import Field
+
+from kinehull.artifacts import CameraRig, FrameViews, GroundTruth, MultiViewSequence
+from kinehull.io import easymocap
+from kinehull.stage import Context, Params, Port, Stage
+
+
+@dataclass(frozen=True)
+class DiskFrames:
+    """Loads one frame of every camera from disk (picklable for process executors)."""
+
+    root: Path
+    rig: CameraRig
+    frames: tuple[str, ...]
+
+    def __call__(self, k: int) -> FrameViews:
+        views = [easymocap.read_view(self.root, cam, self.frames[k]) for cam in self.rig.cameras]
+        return FrameViews(tuple(v[0] for v in views), tuple(v[1] for v in views))
+
+
+def read_ground_truth(root: Path) -> GroundTruth | None:
+    """``root/ground_truth/ground_truth.{json,npz}`` as written by the studio, or None if absent."""
+    folder = Path(root) / "ground_truth"
+    meta_path, npz_path = folder / "ground_truth.json", folder / "ground_truth.npz"
+    if not meta_path.is_file() or not npz_path.is_file():
+        return None
+    try:
+        meta = json.loads(meta_path.read_text())
+        with np.load(npz_path, allow_pickle=False) as npz:
+            arrays = {k: npz[k] for k in npz.files}
+    except (ValueError, OSError) as exc:
+        raise easymocap.CaptureError(f"{folder}: unreadable ground truth: {exc}") from None
+    return GroundTruth(meta, arrays)
+
+
+class EasyMocapParams(Params):
+    path: Path = Field(description="capture folder holding intri.yml, extri.yml, images/ and masks/")
+    start: int = Field(0, ge=0, description="first frame index (in sorted frame names)")
+    stop: int | None = Field(None, description="end frame index, exclusive (None: all)")
+    step: int = Field(1, ge=1, description="take every step-th frame")
+    cameras: list[str] | None = Field(None, description="camera names to use (None: all in intri.yml)")
+
+
+class EasyMocapSource(Stage):
+    """Multi-view colour images and silhouettes from an EasyMocap-layout folder (ground truth if present)."""
+
+    kind = "source"
+    name = "easymocap"
+    Params = EasyMocapParams
+    outputs = {
+        "sequence": Port(MultiViewSequence, "images and silhouettes, loaded lazily"),
+        "ground_truth": Port(GroundTruth, "the studio's ground truth, when the folder has one", optional=True),
+    }
+
+    def run(self, ctx: Context) -> dict:
+        p: EasyMocapParams = self.params  # type: ignore[assignment]
+        root = p.path
+        if not root.is_dir():
+            raise easymocap.CaptureError(f"{root}: capture folder not found")
+        cameras = easymocap.read_calibration(root)
+        if p.cameras is not None:
+            unknown = sorted(set(p.cameras) - {c.name for c in cameras})
+            if unknown:
+                raise easymocap.CaptureError(f"{root}/intri.yml: no camera(s) {unknown}")
+            cameras = [c for c in cameras if c.name in p.cameras]
+        rig = CameraRig(tuple(cameras))
+        frames = easymocap.list_frames(root, rig.names)[p.start : p.stop : p.step]
+        if not frames:
+            raise easymocap.CaptureError(f"{root}: no frames in the range start={p.start} stop={p.stop}")
+        loader = DiskFrames(root, rig, tuple(frames))
+        return {"sequence": MultiViewSequence(rig, frames, loader), "ground_truth": read_ground_truth(root)}

@@ -1,0 +1,166 @@
+"""Bad pipeline files fail before anything runs, with one message naming the problem."""
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from kinehull.cli import main
+from kinehull.pipeline import PipelineError, apply_overrides, build_pipeline, load_pipeline, parse_value
+
+GOOD = """
+[nodes.source]
+kind = "source"
+plugin = "easymocap"
+params = { path = "{data}" }
+
+[nodes.hull]
+kind = "hull"
+plugin = "voxel-carving"
+inputs = { sequence = "source.sequence" }
+params = { resolution = 32 }
+"""
+
+CASES = {
+    "unknown plugin": (
+        GOOD.replace('"voxel-carving"', '"voxel-carvng"'),
+        ["unknown hull plugin 'voxel-carvng'", "known hull plugins: ", "voxel-carving"],
+    ),
+    "unknown parameter": (
+        GOOD.replace("resolution = 32", "resolutoin = 32"),
+        ["node 'hull'", "parameter 'resolutoin': unknown parameter"],
+    ),
+    "wrong type": (
+        GOOD.replace("resolution = 32", 'resolution = "high"'),
+        ["node 'hull'", "parameter 'resolution'", "integer", "'high'"],
+    ),
+    "out of range": (
+        GOOD.replace("resolution = 32", "resolution = 1"),
+        ["node 'hull'", "parameter 'resolution'", "greater than or equal to 4"],
+    ),
+    "missing input": (
+        GOOD.replace('inputs = { sequence = "source.sequence" }', ""),
+        ["node 'hull' (hull/voxel-carving)", "input 'sequence' (MultiViewSequence) is not connected"],
+    ),
+    "unknown output port": (
+        GOOD.replace('"source.sequence"', '"source.frames"'),
+        ["has no output 'frames'", "outputs: sequence, ground_truth"],
+    ),
+    "mistyped port": (
+        GOOD.replace('"source.sequence"', '"source.ground_truth"'),
+        ["input 'sequence' expects MultiViewSequence", "'source.ground_truth' gives GroundTruth"],
+    ),
+    "unknown node": (
+        GOOD.replace('"source.sequence"', '"camera.sequence"'),
+        ["'camera.sequence' does not name 'node.port' of an existing node"],
+    ),
+    "loop of mismatched ports": (
+        GOOD
+        + """
+[nodes.hull2]
+kind = "hull"
+plugin = "voxel-carving"
+inputs = { sequence = "src2.sequence" }
+
+[nodes.src2]
+kind = "hull"
+plugin = "voxel-carving"
+inputs = { sequence = "hull2.hull" }
+""",
+        ["input 'sequence' expects MultiViewSequence"],
+    ),
+    "bad toml": ("[nodes.source\nkind=", ["not valid TOML"]),
+    "unknown kind": (GOOD.replace('kind = "hull"', 'kind = "hul"'), ["unknown stage kind 'hul'"]),
+}
+
+
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_bad_pipeline_exits_nonzero_naming_the_problem(case, tmp_path, capsys, monkeypatch):
+    text, needles = CASES[case]
+    path = tmp_path / "bad.toml"
+    path.write_text(text.replace("{data}", str(tmp_path / "nowhere")))
+    ran = []
+    monkeypatch.setattr("kinehull.cli.run_pipeline", lambda *a, **k: ran.append(1))
+    code = main(["run", str(path), "--out", str(tmp_path / "out")])
+    err = capsys.readouterr().err
+    assert code == 2, err
+    assert not ran and not (tmp_path / "out").exists()
+    for needle in needles:
+        assert needle in err, f"{needle!r} not in {err!r}"
+
+
+def test_cycle_names_the_nodes(registry):
+    # A cycle needs ports of matching types both ways: composite -> hull -> composite.
+    raw = {
+        "nodes": {
+            "p": {"kind": "segmentation", "plugin": "toy-repeat", "inputs": {"hull": "q.hull"}},
+            "q": {"kind": "hull", "plugin": "toy-hull-from-metrics", "inputs": {"metrics": "p.metrics"}},
+        }
+    }
+    with pytest.raises(PipelineError, match=r"cycle: (p -> q -> p|q -> p -> q)"):
+        build_pipeline(raw, registry)
+
+
+def test_slot_plugin_is_validated(registry):
+    raw = {
+        "nodes": {
+            "src": {"kind": "source", "plugin": "toy-spheres"},
+            "hull": {"kind": "hull", "plugin": "voxel-carving", "inputs": {"sequence": "src.sequence"}},
+            "em": {
+                "kind": "segmentation",
+                "plugin": "toy-repeat",
+                "inputs": {"hull": "hull.hull"},
+                "params": {"step": {"plugin": "toy-nothing"}},
+            },
+        }
+    }
+    with pytest.raises(PipelineError, match="slot 'step'.*unknown evaluator plugin 'toy-nothing'"):
+        build_pipeline(raw, registry)
+    raw["nodes"]["em"]["params"]["step"] = {"plugin": "toy-volume", "scale": "big"}
+    with pytest.raises(PipelineError, match="slot 'step'.*parameter 'scale'"):
+        build_pipeline(raw, registry)
+    raw["nodes"]["em"]["params"]["step"] = {"plugin": "toy-volume", "scale": 2}
+    p = build_pipeline(raw, registry)
+    assert p.nodes["em"].params.step.params == {"scale": 2.0}
+
+
+def test_overrides(registry, toy_pipeline_file):
+    p, warnings = load_pipeline(toy_pipeline_file, registry, ["hull.resolution=12", "source.frames=1"])
+    assert p.nodes["hull"].params.resolution == 12 and p.nodes["source"].params.frames == 1
+    assert not warnings
+    p, warnings = load_pipeline(toy_pipeline_file, registry, ["hull.plugin=voxel-carving"])
+    assert p.nodes["hull"].params.resolution == 24
+    with pytest.raises(PipelineError, match="no node 'hul'"):
+        load_pipeline(toy_pipeline_file, registry, ["hul.resolution=3"])
+    with pytest.raises(PipelineError, match="expected node.param=value"):
+        load_pipeline(toy_pipeline_file, registry, ["resolution"])
+    raw = {"nodes": {"a": {"kind": "hull", "plugin": "x", "params": {"r": 1}}}}
+    warnings = apply_overrides(raw, ["a.plugin=y", "a.inputs.sequence=s.sequence", "a.slot.alpha=0.5"])
+    assert raw["nodes"]["a"] == {
+        "kind": "hull",
+        "plugin": "y",
+        "params": {"slot": {"alpha": 0.5}},
+        "inputs": {"sequence": "s.sequence"},
+    }
+    assert "dropped" in warnings[0]
+    assert parse_value("96") == 96 and parse_value("true") is True and parse_value("abc") == "abc"
+    assert parse_value("[1, 2]") == [1, 2]
+
+
+def test_resolved_pipeline_round_trips(registry, toy_pipeline_file, tmp_path):
+    p, _ = load_pipeline(toy_pipeline_file, registry, ["hull.bounds=[[-1,-1,0],[1,1,2]]"])
+    again = tmp_path / "resolved.toml"
+    again.write_text(p.to_toml())
+    q, _ = load_pipeline(again, registry)
+    assert q.to_toml() == p.to_toml()
+    assert q.nodes["hull"].params == p.nodes["hull"].params
+
+
+def test_console_script_reports_errors_without_traceback(tmp_path):
+    path = tmp_path / "bad.toml"
+    path.write_text(GOOD.replace('"voxel-carving"', '"nope"').replace("{data}", "x"))
+    exe = Path(sys.executable).parent / "kinehull"
+    proc = subprocess.run([str(exe), "run", str(path), "--out", str(tmp_path / "o")], capture_output=True, text=True)
+    assert proc.returncode == 2
+    assert "Traceback" not in proc.stderr and "unknown hull plugin 'nope'" in proc.stderr

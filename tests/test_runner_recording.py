@@ -1,0 +1,258 @@
+"""Running, recording (MCAP + rerun), review and replay."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import rerun.chunk
+
+from kinehull.io.ply import read_ply_vertices
+from kinehull.pipeline import load_pipeline
+from kinehull.recording.mcap_store import read_run
+from kinehull.review import replay, review_text
+from kinehull.runner import RunError, run_pipeline
+
+
+@pytest.fixture
+def toy_run(registry, toy_pipeline_file, tmp_path):
+    pipeline, _ = load_pipeline(toy_pipeline_file, registry)
+    out = tmp_path / "run"
+    result = run_pipeline(pipeline, out, registry, log=lambda s: None)
+    return pipeline, out, result
+
+
+def test_run_directory_holds_recordings_pipeline_and_artifacts(toy_run):
+    pipeline, out, result = toy_run
+    assert {p.name for p in out.iterdir()} == {"run.mcap", "run.rrd", "pipeline.toml", "artifacts"}
+    assert (out / "pipeline.toml").read_text() == pipeline.to_toml()
+    verts = read_ply_vertices(out / "artifacts" / "hull.ply")
+    hull = result.output("hull", "hull")
+    lo, hi = verts.min(axis=0), verts.max(axis=0)
+    assert np.all(lo >= hull.origin - hull.voxel_size) and len(verts) > 100
+    assert (hi - lo).max() == pytest.approx(0.8, abs=3 * hull.voxel_size)  # the 0.4 m sphere
+
+
+def test_mcap_has_one_channel_per_output_and_reads_back_bit_for_bit(toy_run):
+    _, out, result = toy_run
+    rec = read_run(out / "run.mcap")
+    assert rec.status == "ok" and not rec.truncated
+    assert set(rec.channels) == {"/source/sequence", "/hull/hull", "/volume/metrics"}
+    for topic, meta in rec.channels.items():
+        original = result.output(meta["node"], meta["port"])
+        back = rec.output(meta["node"], meta["port"])
+        assert type(back) is type(original) and back.same_as(original), topic
+    assert rec.nodes["hull"]["params"]["resolution"] == 24
+    assert rec.nodes["hull"]["wall_s"] > 0 and rec.nodes["hull"]["peak_mb"] > 0
+    assert "numpy" in rec.run["packages"] and rec.run["pipeline_toml"].startswith("[pipeline]")
+
+
+def test_rerun_recording_is_readable_with_an_entity_tree_per_node(toy_run):
+    _, out, _ = toy_run
+    store = rerun.chunk.RrdReader(str(out / "run.rrd")).stream().collect()
+    summary = store.summary()
+    for entity in ("/source/sequence/cameras/00", "/source/sequence/cameras/00/image", "/hull/hull", "/volume"):
+        assert f"{entity} " in summary, entity
+    assert "Pinhole:image_from_camera" in summary and "Boxes3D:centers" in summary
+    assert "timelines=['frame'" in summary
+
+
+def test_review_prints_every_node_and_metrics(toy_run):
+    _, out, _ = toy_run
+    text = review_text(out)
+    for needle in ("source/toy-spheres", "hull/voxel-carving", "resolution=24", "voxels of 24x", "volume_l"):
+        assert needle in text
+
+
+def test_replay_without_overrides_reproduces_outputs_exactly(registry, toy_run, tmp_path):
+    _, out, _ = toy_run
+    replay(out, "hull", tmp_path / "again", registry)
+    a, b = read_run(out / "run.mcap"), read_run(tmp_path / "again" / "run.mcap")
+    assert set(a.channels) == set(b.channels)
+    for topic in a.channels:
+        assert a.payloads(topic) == b.payloads(topic), topic
+    assert b.nodes["source"]["status"] == "replayed" and b.nodes["hull"]["status"] == "ok"
+    assert b.run["replayed_from"] == str(out)
+
+
+def test_replay_with_override_changes_only_downstream(registry, toy_run, tmp_path):
+    _, out, _ = toy_run
+    result, _ = replay(out, "hull", tmp_path / "r2", registry, ["hull.resolution=12"])
+    assert result.output("hull", "hull").occupancy.shape[0] <= 13
+    a, b = read_run(out / "run.mcap"), read_run(tmp_path / "r2" / "run.mcap")
+    assert a.payloads("/source/sequence") == b.payloads("/source/sequence")
+    assert a.payloads("/hull/hull") != b.payloads("/hull/hull")
+    with pytest.raises(ValueError, match="no such node"):
+        replay(out, "nope", tmp_path / "r3", registry)
+
+
+def test_failing_stage_names_node_and_keeps_the_recording(registry, toy_pipeline_file, tmp_path):
+    pipeline, _ = load_pipeline(toy_pipeline_file, registry, ["volume.plugin=toy-fail", "volume.message=disk on fire"])
+    with pytest.raises(RunError, match=r"node 'volume' \(evaluator/toy-fail\) failed: ValueError: disk on fire"):
+        run_pipeline(pipeline, tmp_path / "failed", registry, log=lambda s: None)
+    rec = read_run(tmp_path / "failed" / "run.mcap")
+    assert rec.status == "failed"
+    assert rec.nodes["hull"]["status"] == "ok" and rec.nodes["volume"]["status"] == "failed"
+    assert "disk on fire" in rec.nodes["volume"]["error"]
+    assert rec.output("hull", "hull").occupancy.any()
+    text = review_text(tmp_path / "failed")
+    assert "failed" in text and "disk on fire" in text
+
+
+def test_killed_run_reads_up_to_the_last_finished_node(toy_run, tmp_path):
+    """A process killed mid-run leaves a file without summary: cut one after the hull node."""
+    _, out, _ = toy_run
+    data = (out / "run.mcap").read_bytes()
+    rec_full = read_run(out / "run.mcap")
+    # Find the smallest prefix that still holds the hull node's metadata: everything after it is lost.
+    cut = tmp_path / "cut.mcap"
+    lo, hi = 0, len(data)
+    while hi - lo > 64:
+        mid = (lo + hi) // 2
+        cut.write_bytes(data[:mid])
+        if "hull" in read_run(cut).nodes:
+            hi = mid
+        else:
+            lo = mid
+    cut.write_bytes(data[: hi + 10])
+    rec = read_run(cut)
+    assert rec.truncated and rec.status == "incomplete"
+    assert set(rec.nodes) == {"source", "hull"}
+    assert rec.output("hull", "hull").same_as(rec_full.output("hull", "hull"))
+    with pytest.raises(KeyError, match="did not run"):
+        rec.output("volume", "metrics")
+
+
+def test_keyboard_interrupt_closes_the_recording(registry, toy_pipeline_file, tmp_path, monkeypatch):
+    import toy_plugins
+
+    def interrupted(self, ctx, hull):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(toy_plugins.Volume, "run", interrupted)
+    pipeline, _ = load_pipeline(toy_pipeline_file, registry)
+    with pytest.raises(KeyboardInterrupt):
+        run_pipeline(pipeline, tmp_path / "int", registry, log=lambda s: None)
+    rec = read_run(tmp_path / "int" / "run.mcap")
+    assert rec.status == "interrupted" and not rec.truncated
+    assert rec.nodes["volume"]["status"] == "interrupted"
+
+
+def test_composite_stage_records_each_iteration(registry, tmp_path):
+    from kinehull.pipeline import build_pipeline
+
+    raw = {
+        "nodes": {
+            "src": {"kind": "source", "plugin": "toy-spheres", "params": {"frames": 1}},
+            "hull": {
+                "kind": "hull",
+                "plugin": "voxel-carving",
+                "inputs": {"sequence": "src.sequence"},
+                "params": {"resolution": 8},
+            },
+            "em": {
+                "kind": "segmentation",
+                "plugin": "toy-repeat",
+                "inputs": {"hull": "hull.hull"},
+                "params": {"iterations": 4, "step": {"plugin": "toy-volume", "scale": 2}},
+            },
+        }
+    }
+    run_pipeline(build_pipeline(raw, registry), tmp_path / "em", registry, log=lambda s: None)
+    rec = read_run(tmp_path / "em" / "run.mcap")
+    its = rec.iterations("em", "metrics")
+    assert len(its) == 4 and all(m.scalars == its[0].scalars for m in its)
+    assert its[0].scalars["volume_l"] == pytest.approx(2 * rec.output("hull", "hull").volume * 1000)
+
+
+def test_process_executor_gives_the_same_outputs(registry, toy_pipeline_file, tmp_path):
+    from kinehull.executor import ProcessExecutor
+
+    pipeline, _ = load_pipeline(toy_pipeline_file, registry, ["source.frames=3"])
+    ex = ProcessExecutor(2)
+    try:
+        a = run_pipeline(pipeline, tmp_path / "p", registry, ex, log=lambda s: None)
+    finally:
+        ex.close()
+    b = run_pipeline(pipeline, tmp_path / "s", registry, log=lambda s: None)
+    assert a.output("source", "sequence").same_as(b.output("source", "sequence"))
+
+
+def test_entry_point_plugin_from_outside_the_package(tmp_path, monkeypatch):
+    """A third-party package registers through the same ``kinehull.plugins`` entry point."""
+    import importlib
+
+    pkg = tmp_path / "site"
+    (pkg / "thirdparty_hull.py").parent.mkdir()
+    (pkg / "thirdparty_hull.py").write_text(
+        "from kinehull.hookspec import hookimpl\n"
+        "from kinehull_plugins.hull.plugin import VoxelCarving\n"
+        "class HalfCarving(VoxelCarving):\n"
+        "    '''Third-party variant.'''\n"
+        "    name = 'third-party'\n"
+        "@hookimpl\n"
+        "def kinehull_register_stages(register):\n"
+        "    register(HalfCarving)\n"
+    )
+    dist = pkg / "thirdparty_hull-1.0.dist-info"
+    dist.mkdir()
+    (dist / "METADATA").write_text("Metadata-Version: 2.1\nName: thirdparty-hull\nVersion: 1.0\n")
+    (dist / "entry_points.txt").write_text("[kinehull.plugins]\nthird = thirdparty_hull\n")
+    monkeypatch.syspath_prepend(str(pkg))
+    importlib.invalidate_caches()
+    from kinehull.registry import load_registry
+
+    reg = load_registry()
+    assert reg.get("hull", "third-party").__module__ == "thirdparty_hull"
+    assert reg.get("hull", "voxel-carving")  # built-ins still there, through the same door
+    assert reg.distributions().get("thirdparty-hull") == "1.0"
+    pipe = tmp_path / "p.toml"
+    pipe.write_text(
+        '[nodes.s]\nkind = "source"\nplugin = "easymocap"\nparams = { path = "x" }\n'
+        '[nodes.h]\nkind = "hull"\nplugin = "third-party"\ninputs = { sequence = "s.sequence" }\n'
+    )
+    p, _ = load_pipeline(pipe, reg)
+    assert p.nodes["h"].stage.__name__ == "HalfCarving"
+
+
+def test_cli_run_review_replay(tmp_path, capsys):
+    """The CLI end to end on a capture written to disk in the EasyMocap layout."""
+    from toy_plugins import SphereFrames, sphere_rig
+
+    from kinehull.cli import main
+    from kinehull.io.easymocap import write_calibration, write_view
+
+    rig = sphere_rig(4)
+    data = tmp_path / "capture"
+    write_calibration(data, list(rig.cameras))
+    for k in range(2):
+        views = SphereFrames(rig)(k)
+        for cam, img, mask in zip(rig.cameras, views.images, views.masks):
+            write_view(data, cam.name, f"{k:06d}", img, mask)
+    pipe = Path(__file__).resolve().parents[1] / "pipelines" / "visual_hull.toml"
+    assert (
+        main(["run", str(pipe), "--data", str(data), "--out", str(tmp_path / "r"), "--set", "hull.resolution=20"]) == 0
+    )
+    assert main(["review", str(tmp_path / "r")]) == 0
+    out = capsys.readouterr().out
+    assert "source/easymocap" in out and "2 frames x 4 cameras (80x60)" in out and "resolution=20" in out
+    assert (
+        main(
+            [
+                "replay",
+                str(tmp_path / "r"),
+                "--from",
+                "hull",
+                "--out",
+                str(tmp_path / "r2"),
+                "--set",
+                "hull.resolution=10",
+            ]
+        )
+        == 0
+    )
+    assert main(["view", str(tmp_path / "r2"), "--print-only", "--web"]) == 0
+    out = capsys.readouterr().out
+    assert "--serve-web --bind 127.0.0.1" in out
+    assert main(["review", str(tmp_path / "nothing")]) == 2

@@ -1,0 +1,142 @@
+"""Stage variants defined outside the package, for framework tests: a third-party plugin's view."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from pydantic import Field
+
+from kinehull.artifacts import CameraRig, FrameViews, Metrics, MultiViewSequence, VoxelHull
+from kinehull.geometry.camera import Camera, look_at
+from kinehull.hookspec import hookimpl
+from kinehull.stage import Context, Params, Port, Slot, Stage
+
+
+def sphere_rig(n: int = 4, width: int = 80, height: int = 60) -> CameraRig:
+    K = np.array([[70.0, 0, width / 2], [0, 70.0, height / 2], [0, 0, 1]])
+    cams = []
+    for i, a in enumerate(np.linspace(0, 2 * np.pi, n, endpoint=False)):
+        R, T = look_at([3 * np.cos(a), 3 * np.sin(a), 1.0], [0, 0, 1.0])
+        cams.append(Camera(f"{i:02d}", width, height, K, R, T))
+    return CameraRig(tuple(cams))
+
+
+@dataclass(frozen=True)
+class SphereFrames:
+    """Frame k: a sphere of radius 0.4 at (0.05 k, 0, 1), shaded by its normal."""
+
+    rig: CameraRig
+
+    def __call__(self, k: int) -> FrameViews:
+        centre, radius = np.array([0.05 * k, 0.0, 1.0]), 0.4
+        images, masks = [], []
+        for cam in self.rig.cameras:
+            v, u = np.mgrid[0 : cam.height, 0 : cam.width]
+            d = cam.pixel_rays(np.stack([u.ravel(), v.ravel()], axis=1))
+            o = cam.center - centre
+            b = d @ o
+            disc = b * b - (o @ o - radius**2)
+            hit = disc > 0
+            lam = -b - np.sqrt(np.maximum(disc, 0))
+            normal = (cam.center + lam[:, None] * d - centre) / radius
+            img = np.where(hit[:, None], (normal * 0.5 + 0.5) * 255, 20).astype(np.uint8)
+            images.append(img.reshape(cam.height, cam.width, 3))
+            masks.append(hit.reshape(cam.height, cam.width))
+        return FrameViews(tuple(images), tuple(masks))
+
+
+class ToySourceParams(Params):
+    frames: int = Field(3, ge=1)
+    cameras: int = Field(4, ge=2)
+
+
+class ToySource(Stage):
+    """A sphere moving along x, seen by a ring of cameras."""
+
+    kind = "source"
+    name = "toy-spheres"
+    Params = ToySourceParams
+    outputs = {"sequence": Port(MultiViewSequence)}
+
+    def run(self, ctx: Context) -> dict:
+        rig = sphere_rig(self.params.cameras)
+        return {"sequence": MultiViewSequence(rig, [f"{k:06d}" for k in range(self.params.frames)], SphereFrames(rig))}
+
+
+class FailParams(Params):
+    message: str = "boom"
+
+
+class Fail(Stage):
+    """Always raises."""
+
+    kind = "evaluator"
+    name = "toy-fail"
+    Params = FailParams
+    inputs = {"hull": Port(VoxelHull)}
+    outputs = {"metrics": Port(Metrics)}
+
+    def run(self, ctx: Context, hull: VoxelHull) -> dict:
+        raise ValueError(self.params.message)
+
+
+class VolumeParams(Params):
+    scale: float = 1.0
+
+
+class Volume(Stage):
+    """Records the hull volume as a metric."""
+
+    kind = "evaluator"
+    name = "toy-volume"
+    Params = VolumeParams
+    inputs = {"hull": Port(VoxelHull)}
+    outputs = {"metrics": Port(Metrics)}
+
+    def run(self, ctx: Context, hull: VoxelHull) -> dict:
+        return {"metrics": Metrics({"scalars": {"volume_l": hull.volume * 1000 * self.params.scale}})}
+
+
+class RepeatParams(Params):
+    step: Slot = Slot(plugin="toy-volume")
+    iterations: int = 3
+
+
+class Repeat(Stage):
+    """Composite: runs its evaluator slot several times, recording each iteration."""
+
+    kind = "segmentation"
+    name = "toy-repeat"
+    Params = RepeatParams
+    slots = {"step": "evaluator"}
+    inputs = {"hull": Port(VoxelHull)}
+    outputs = {"metrics": Port(Metrics)}
+
+    def run(self, ctx: Context, hull: VoxelHull) -> dict:
+        sub = ctx.make_stage("evaluator", self.params.step)
+        out = {}
+        for i in range(self.params.iterations):
+            out = sub.run(ctx, hull=hull)
+            ctx.record_iteration(i, out)
+        return out
+
+
+@hookimpl
+def kinehull_register_stages(register):  # type: ignore[no-untyped-def]
+    for stage in (ToySource, Fail, Volume, Repeat):
+        register(stage)
+
+
+class HullFromMetrics(Stage):
+    """Only exists so a test can build a cycle of matching port types."""
+
+    kind = "hull"
+    name = "toy-hull-from-metrics"
+    inputs = {"metrics": Port(Metrics)}
+    outputs = {"hull": Port(VoxelHull)}
+
+
+@hookimpl(specname="kinehull_register_stages")
+def register_cycle_helper(register):  # type: ignore[no-untyped-def]
+    register(HullFromMetrics)
