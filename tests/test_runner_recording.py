@@ -256,3 +256,26 @@ def test_cli_run_review_replay(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "--serve-web --bind 127.0.0.1" in out
     assert main(["review", str(tmp_path / "nothing")]) == 2
+
+
+def test_capture_with_a_frame_missing_in_one_camera(registry, tmp_path):
+    """A frame lacking in one camera is an error naming camera and frame, or skipped on request."""
+    from toy_plugins import SphereFrames, sphere_rig
+
+    from kinehull.io.easymocap import write_calibration, write_view
+    from kinehull.pipeline import build_pipeline
+
+    rig = sphere_rig(3)
+    write_calibration(tmp_path / "cap", list(rig.cameras))
+    for k in range(3):
+        views = SphereFrames(rig)(k)
+        for c, cam in enumerate(rig.cameras):
+            if (k, c) != (1, 2):
+                write_view(tmp_path / "cap", cam.name, f"{k:06d}", views.images[c], views.masks[c])
+    raw = {"nodes": {"src": {"kind": "source", "plugin": "easymocap", "params": {"path": str(tmp_path / "cap")}}}}
+    with pytest.raises(RunError, match=r"camera '02' lacks image or mask for frame\(s\) 000001"):
+        run_pipeline(build_pipeline(raw, registry), tmp_path / "r1", registry, log=lambda s: None)
+    raw["nodes"]["src"]["params"]["skip_incomplete"] = True
+    result = run_pipeline(build_pipeline(raw, registry), tmp_path / "r2", registry, log=lambda s: None)
+    assert result.output("src", "sequence").frame_names == ["000000", "000002"]
+    assert "skipped 1 frame(s)" in review_text(tmp_path / "r2")

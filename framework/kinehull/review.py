@@ -60,6 +60,9 @@ def review_text(run_dir: Path) -> str:
     widths = [max(len(str(r[i])) for r in [header, *rows]) for i in range(len(header) - 1)]
     for r in [header, *rows]:
         lines.append("  ".join(str(c).ljust(w) for c, w in zip(r[:-1], widths)) + "  " + r[-1])
+    for name, info in rec.nodes.items():
+        for warning in info.get("warnings", []):
+            lines.append(f"warning from {name}: {warning}")
     for name, port, _ in _metric_outputs(rec):
         metrics = rec.output(name, port)
         assert isinstance(metrics, Metrics)

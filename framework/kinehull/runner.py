@@ -17,8 +17,7 @@ from kinehull.artifacts import Artifact
 from kinehull.executor import Executor, SequentialExecutor
 from kinehull.pipeline import Node, Pipeline
 from kinehull.progress import Progress
-from kinehull.recording.mcap_store import McapRecorder
-from kinehull.recording.rerun_log import RerunRecorder
+from kinehull.recording.writer import RunRecorder
 from kinehull.registry import Registry, package_versions
 from kinehull.stage import Context, Slot, Stage
 
@@ -41,6 +40,7 @@ class NodeResult:
     peak_mb: float = 0.0
     record_s: float = 0.0
     outputs: dict[str, Artifact | None] = field(default_factory=dict)
+    warnings: list[str] = field(default_factory=list)
 
 
 @dataclass
@@ -117,13 +117,10 @@ def run_pipeline(
         "plugins": json.dumps(registry.distributions()),
         "replayed_from": replayed_from or "",
     }
-    mcap = McapRecorder(out_dir / "run.mcap", run_meta)
-    rrd = RerunRecorder(out_dir / "run.rrd", run_id)
+    recorder = RunRecorder(out_dir, run_meta)
 
     def record_iteration(node: str, iteration: int, outputs: dict[str, Artifact]) -> None:
-        for port, art in outputs.items():
-            mcap.write_artifact(node, port, art, iteration)
-            rrd.write_artifact(node, port, art, iteration)
+        recorder.outputs(node, dict(outputs), iteration)
 
     def make_stage(kind: str, slot: Slot) -> Stage:
         stage = registry.get(kind, slot.plugin)
@@ -149,23 +146,12 @@ def run_pipeline(
                     make_stage,
                     pipeline.info.seed,
                 )
-                result = _run_stage(node, ctx, inputs, executor, mcap)
-            t0 = time.perf_counter()
-            summaries = {}
-            for port, art in result.outputs.items():
-                summaries[port] = None if art is None else art.summary()
-                if art is not None:
-                    mcap.write_artifact(name, port, art)
-                    rrd.write_artifact(name, port, art)
-            result.record_s = time.perf_counter() - t0
-            info = _node_info(node, result, summaries)
-            mcap.write_node(name, info)
-            rrd.write_node(name, _node_markdown(node, result, summaries))
+                result = _run_stage(node, ctx, inputs, executor, recorder)
+                log(f"  done in {result.wall_s:.2f} s (peak {result.peak_mb:.0f} MB)")
+            summaries = {port: None if art is None else art.summary() for port, art in result.outputs.items()}
+            recorder.outputs(name, result.outputs)
+            recorder.node(name, _node_info(node, result, summaries), _node_markdown(node, result, summaries))
             results[name] = result
-            if result.status == "ok":
-                log(
-                    f"  done in {result.wall_s:.2f} s (recording {result.record_s:.2f} s, peak {result.peak_mb:.0f} MB)"
-                )
             for port, text in summaries.items():
                 log(f"  {port}: {text}")
     except KeyboardInterrupt:
@@ -175,12 +161,15 @@ def run_pipeline(
         status = "failed"
         raise
     finally:
-        mcap.close(status)
-        rrd.close()
+        for name, seconds in recorder.close(status).items():
+            if name in results:
+                results[name].record_s = seconds
     return RunResult(out_dir, results)
 
 
-def _run_stage(node: Node, ctx: Context, inputs: dict[str, Any], executor: Executor, mcap: McapRecorder) -> NodeResult:
+def _run_stage(
+    node: Node, ctx: Context, inputs: dict[str, Any], executor: Executor, recorder: RunRecorder
+) -> NodeResult:
     stage = node.stage(node.params)
     _reset_peak_memory()
     t0 = time.perf_counter()
@@ -193,7 +182,7 @@ def _run_stage(node: Node, ctx: Context, inputs: dict[str, Any], executor: Execu
     except BaseException as exc:
         wall = time.perf_counter() - t0
         interrupted = isinstance(exc, KeyboardInterrupt)
-        mcap.write_node(
+        recorder.node(
             node.name,
             {
                 "kind": node.stage.kind,
@@ -207,7 +196,7 @@ def _run_stage(node: Node, ctx: Context, inputs: dict[str, Any], executor: Execu
         if interrupted:
             raise
         raise RunError(node, exc) from exc
-    return NodeResult("ok", time.perf_counter() - t0, _peak_memory_mb(), outputs=outputs)
+    return NodeResult("ok", time.perf_counter() - t0, _peak_memory_mb(), outputs=outputs, warnings=ctx.warnings)
 
 
 def _check_outputs(node: Node, outputs: Any) -> None:
@@ -233,8 +222,8 @@ def _node_info(node: Node, result: NodeResult, summaries: dict[str, str | None])
         "status": result.status,
         "wall_s": result.wall_s,
         "peak_mb": result.peak_mb,
-        "record_s": result.record_s,
         "outputs": summaries,
+        "warnings": result.warnings,
     }
 
 

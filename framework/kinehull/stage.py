@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -89,6 +90,12 @@ class Context:
         self._iteration = iteration_fn
         self._make_stage = make_stage
         self.seed = seed
+        self.warnings: list[str] = []
+
+    def warn(self, message: str) -> None:
+        """Report a degradation the run goes on with (shown, and kept in the node's record)."""
+        self.warnings.append(message)
+        print(f"  [{self.node}] warning: {message}", file=sys.stderr)
 
     def map(self, fn: Callable[[T], R], items: Sequence[T], desc: str = "") -> list[R]:
         """``[fn(x) for x in items]`` through the run's executor (``fn`` picklable for process pools)."""

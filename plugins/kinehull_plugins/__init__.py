@@ -9,6 +9,14 @@ def kinehull_register_stages(register):  # type: ignore[no-untyped-def]
     from kinehull_plugins.exporters.ply import HullPly
     from kinehull_plugins.hull.plugin import VoxelCarving
     from kinehull_plugins.sources.easymocap import EasyMocapSource
+    from kinehull_plugins.sources.studio import StudioSource
 
-    for stage in (EasyMocapSource, VoxelCarving, HullPly):
+    for stage in (EasyMocapSource, StudioSource, VoxelCarving, HullPly):
         register(stage)
+
+
+@hookimpl
+def kinehull_add_commands(subparsers):  # type: ignore[no-untyped-def]
+    from kinehull_plugins.studio.cli import add_studio_commands
+
+    add_studio_commands(subparsers)

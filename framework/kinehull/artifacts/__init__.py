@@ -4,6 +4,8 @@ from kinehull.artifacts.base import ARTIFACT_TYPES, Artifact, artifact_type
 from kinehull.artifacts.codec import Record
 from kinehull.artifacts.generic import ArrayBundle, GroundTruth, Metrics
 from kinehull.artifacts.hull import VoxelHull
+from kinehull.artifacts.motion import RigidMotions
+from kinehull.artifacts.points import SurfacePoints
 from kinehull.artifacts.rig import CameraRig
 from kinehull.artifacts.sequence import FrameViews, InMemoryFrames, MultiViewSequence
 
@@ -18,6 +20,8 @@ __all__ = [
     "Metrics",
     "MultiViewSequence",
     "Record",
+    "RigidMotions",
+    "SurfacePoints",
     "VoxelHull",
     "artifact_type",
 ]

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import threading
 from collections import OrderedDict
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
@@ -53,6 +54,7 @@ class MultiViewSequence(Artifact):
         self._loader = loader
         self._cache: OrderedDict[int, FrameViews] = OrderedDict()
         self._cached_bytes = 0
+        self._lock = threading.RLock()  # the recorder thread reads frames while stages run
 
     def __len__(self) -> int:
         return len(self.frame_names)
@@ -61,13 +63,14 @@ class MultiViewSequence(Artifact):
         """The views of frame index ``k`` (0-based), validated against the rig."""
         if not 0 <= k < len(self.frame_names):
             raise IndexError(f"frame index {k} outside 0..{len(self.frame_names) - 1}")
-        if k in self._cache:
-            self._cache.move_to_end(k)
-            return self._cache[k]
-        views = self._loader(k)
-        self._check(k, views)
-        self._store(k, views)
-        return views
+        with self._lock:
+            if k in self._cache:
+                self._cache.move_to_end(k)
+                return self._cache[k]
+            views = self._loader(k)
+            self._check(k, views)
+            self._store(k, views)
+            return views
 
     def _store(self, k: int, views: FrameViews) -> None:
         self._cache[k] = views
@@ -94,11 +97,15 @@ class MultiViewSequence(Artifact):
 
     def prepare(self, map_fn: Any) -> None:
         missing = [k for k in range(len(self)) if k not in self._cache]
-        if not missing:
-            return
+        if not missing or sum(self._cache_estimate(len(missing))) > _CACHE_BYTES:
+            return  # too large to hold: stays lazy
         for k, views in zip(missing, map_fn(self._loader, missing)):
             self._check(k, views)
-            self._store(k, views)
+            with self._lock:
+                self._store(k, views)
+
+    def _cache_estimate(self, n_frames: int) -> tuple[int, ...]:
+        return tuple(n_frames * c.width * c.height * 4 for c in self.rig.cameras)
 
     def to_records(self) -> Iterator[Record]:
         yield from (({"part": "rig", **m}, a) for m, a in self.rig.to_records())

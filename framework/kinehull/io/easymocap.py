@@ -95,10 +95,12 @@ def first_image(root: Path, camera: str) -> Path:
     return next(iter(files.values()))
 
 
-def list_frames(root: Path, cameras: list[str]) -> list[str]:
-    """Frame names present for every camera, in both images/ and masks/, sorted.
+def list_frames(root: Path, cameras: list[str], skip_incomplete: bool = False) -> tuple[list[str], list[str]]:
+    """Frame names present for every camera, in both images/ and masks/, sorted; and the frames
+    skipped because some camera lacks them.
 
-    Raises CaptureError naming the camera and frames where one camera lacks frames the others have.
+    Without ``skip_incomplete``, raises CaptureError naming the camera and frames where one camera
+    lacks frames the others have.
     """
     root = Path(root)
     per_camera = {}
@@ -111,12 +113,17 @@ def list_frames(root: Path, cameras: list[str]) -> list[str]:
             raise CaptureError(f"{root / 'masks' / cam}: camera {cam!r} has no masks")
         per_camera[cam] = images & masks
     union = set().union(*per_camera.values())
-    for cam, frames in per_camera.items():
-        missing = sorted(union - frames)
-        if missing:
-            shown = ", ".join(missing[:5]) + (" ..." if len(missing) > 5 else "")
-            raise CaptureError(f"{root}: camera {cam!r} lacks image or mask for frame(s) {shown}")
-    return sorted(union)
+    complete = set.intersection(*per_camera.values())
+    if not skip_incomplete:
+        for cam, frames in per_camera.items():
+            missing = sorted(union - frames)
+            if missing:
+                shown = ", ".join(missing[:5]) + (" ..." if len(missing) > 5 else "")
+                raise CaptureError(
+                    f"{root}: camera {cam!r} lacks image or mask for frame(s) {shown} "
+                    "(the source's skip_incomplete = true drops such frames)"
+                )
+    return sorted(complete), sorted(union - complete)
 
 
 def frame_path(root: Path, kind: str, camera: str, frame: str) -> Path:

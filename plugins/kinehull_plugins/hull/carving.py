@@ -5,6 +5,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 
 from kinehull.geometry.camera import Camera
@@ -49,62 +50,98 @@ class Grid:
         return np.stack([self.origin - half, self.origin + (np.array(self.shape) - 1) * self.voxel_size + half])
 
 
-def sample_masks(camera: Camera, mask: np.ndarray, points: np.ndarray, outside: bool = False) -> np.ndarray:
+def sample_masks(
+    camera: Camera,
+    mask: np.ndarray,
+    points: np.ndarray,
+    outside: bool = False,
+    radius: float = 0.0,
+    distance: np.ndarray | None = None,
+) -> np.ndarray:
     """points: (N, 3) -> (N,) bool, True where the point projects onto a silhouette pixel.
 
     mask: (H, W) bool. Points projecting outside the image (or behind the camera) get ``outside``.
+    radius > 0 (metres) keeps a point whose ball of that radius may touch the silhouette: its
+    projected radius is compared with ``distance`` (pixels to the silhouette, from
+    ``silhouette_distance``), which makes carving conservative.
     """
     uv = np.rint(camera.project(points))
     ok = camera.in_image(uv)
     result = np.full(len(points), outside)
     idx = uv[ok].astype(np.intp)
-    result[ok] = mask[idx[:, 1], idx[:, 0]]
+    if radius > 0:
+        if distance is None:
+            distance = silhouette_distance(mask)
+        pixels = radius * camera.K[0, 0] / np.maximum(camera.depth(points[ok]), 1e-9)
+        result[ok] = distance[idx[:, 1], idx[:, 0]] <= pixels + 0.5
+    else:
+        result[ok] = mask[idx[:, 1], idx[:, 0]]
     return result
 
 
+def silhouette_distance(mask: np.ndarray) -> np.ndarray:
+    """(H, W) float32 distance in pixels from each pixel to the nearest silhouette pixel (0 inside)."""
+    return cv2.distanceTransform((~mask).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+
+
 def carve(
-    cameras: Sequence[Camera], masks: Sequence[np.ndarray], grid: Grid, outside_keeps: bool = False
+    cameras: Sequence[Camera],
+    masks: Sequence[np.ndarray],
+    grid: Grid,
+    outside_keeps: bool = False,
+    conservative: bool = False,
 ) -> np.ndarray:
     """Occupancy (nx, ny, nz) bool of the voxels whose centre is inside every silhouette.
 
     masks: one (H, W) bool per camera. ``outside_keeps``: a voxel projecting outside an image is
-    not carved by that camera (for rigs where the object leaves some views).
+    not carved by that camera (for rigs where the object leaves some views). ``conservative``: keep
+    a voxel if any part of it may project into every silhouette (nothing thin is lost).
     """
     if len(cameras) != len(masks):
         raise ValueError(f"{len(cameras)} cameras but {len(masks)} silhouettes")
+    radius = grid.voxel_size * np.sqrt(3) / 2 if conservative else 0.0
+    distances = [silhouette_distance(m) if conservative else None for m in masks]
     total = int(np.prod(grid.shape))
     occupied = np.zeros(total, dtype=bool)
     for start in range(0, total, _CHUNK):
         stop = min(total, start + _CHUNK)
         pts = grid.centres(start, stop)
         alive = np.ones(len(pts), dtype=bool)
-        for cam, mask in zip(cameras, masks):
+        for cam, mask, dist in zip(cameras, masks, distances):
             # Only the voxels still alive are projected: most are carved by the first views.
             idx = np.flatnonzero(alive)
             if idx.size == 0:
                 break
-            alive[idx] = sample_masks(cam, mask, pts[idx], outside_keeps)
+            alive[idx] = sample_masks(cam, mask, pts[idx], outside_keeps, radius, dist)
         occupied[start:stop] = alive
     return occupied.reshape(grid.shape)
 
 
 def auto_bounds(
-    cameras: Sequence[Camera], masks: Sequence[np.ndarray], coarse: int = 48, margin: float = 0.08
+    cameras: Sequence[Camera], masks: Sequence[np.ndarray], coarse: int = 48, margin: float = 0.05, passes: int = 3
 ) -> np.ndarray:
-    """(2, 3) box around the object: a coarse carve inside the cameras' surrounding cube, padded.
+    """(2, 3) box around the object by repeated coarse conservative carving, padded.
 
-    The cube is centred on the mean camera centre with half-size the largest centre distance, so it
-    holds anything the rig surrounds. ``margin``: padding as a fraction of the found extent.
+    The first box is a cube centred on the mean camera centre with half-size the largest centre
+    distance, so it holds anything the rig surrounds; each pass carves it conservatively (thin limbs
+    survive the coarse voxels) and shrinks it to the occupied voxels. ``margin``: final padding as a
+    fraction of the extent.
     """
     centres = np.stack([c.center for c in cameras])
     mid = centres.mean(axis=0)
     half = np.abs(centres - mid).max() or 1.0
-    grid = Grid.from_bounds(np.stack([mid - half, mid + half]), coarse)
-    occ = carve(cameras, masks, grid)
-    if not occ.any():
-        raise ValueError("the silhouettes share no common volume inside the camera rig (empty hull)")
-    ijk = np.argwhere(occ)
-    lo = grid.origin + (ijk.min(axis=0) - 1) * grid.voxel_size
-    hi = grid.origin + (ijk.max(axis=0) + 1) * grid.voxel_size
-    pad = (hi - lo) * margin
-    return np.stack([lo - pad, hi + pad])
+    bounds = np.stack([mid - half, mid + half])
+    for _ in range(passes):
+        grid = Grid.from_bounds(bounds, coarse)
+        occ = carve(cameras, masks, grid, conservative=True)
+        if not occ.any():
+            raise ValueError("the silhouettes share no common volume inside the camera rig (empty hull)")
+        ijk = np.argwhere(occ)
+        bounds = np.stack(
+            [
+                grid.origin + (ijk.min(axis=0) - 0.5) * grid.voxel_size,
+                grid.origin + (ijk.max(axis=0) + 0.5) * grid.voxel_size,
+            ]
+        )
+    pad = (bounds[1] - bounds[0]) * margin
+    return np.stack([bounds[0] - pad, bounds[1] + pad])

@@ -1,1 +1,1 @@
-"""Silhouette sources: multi-view sequences from disk or from the synthetic studio."""
+"""Source stages and dataset readers."""

@@ -48,6 +48,7 @@ class EasyMocapParams(Params):
     stop: int | None = Field(None, description="end frame index, exclusive (None: all)")
     step: int = Field(1, ge=1, description="take every step-th frame")
     cameras: list[str] | None = Field(None, description="camera names to use (None: all in intri.yml)")
+    skip_incomplete: bool = Field(False, description="drop frames that some camera lacks (else: an error)")
 
 
 class EasyMocapSource(Stage):
@@ -73,7 +74,10 @@ class EasyMocapSource(Stage):
                 raise easymocap.CaptureError(f"{root}/intri.yml: no camera(s) {unknown}")
             cameras = [c for c in cameras if c.name in p.cameras]
         rig = CameraRig(tuple(cameras))
-        frames = easymocap.list_frames(root, rig.names)[p.start : p.stop : p.step]
+        frames, skipped = easymocap.list_frames(root, rig.names, p.skip_incomplete)
+        if skipped:
+            ctx.warn(f"skipped {len(skipped)} frame(s) missing in some camera: {', '.join(skipped[:5])}")
+        frames = frames[p.start : p.stop : p.step]
         if not frames:
             raise easymocap.CaptureError(f"{root}: no frames in the range start={p.start} stop={p.stop}")
         loader = DiskFrames(root, rig, tuple(frames))

@@ -1,0 +1,82 @@
+"""Recording overhead on the visual-hull pipeline: wall time of a recorded run against the same
+run with the recorders replaced by a no-op (the baseline, measured in the same process), as a share
+of the recorded run's wall time. Also prints the recorder thread's own busy time.
+
+    .venv/bin/python benchmarks/bench_recording.py [--frames 1 4] [--sizes 320x240 640x480]
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+from pathlib import Path
+
+from kinehull import runner
+from kinehull.pipeline import load_pipeline
+from kinehull.registry import load_registry
+from kinehull.runner import run_pipeline
+
+PIPELINE = Path(__file__).resolve().parents[1] / "pipelines" / "visual_hull.toml"
+
+
+class NullRecorder:
+    """Stands in for RunRecorder: records nothing."""
+
+    def __init__(self, out_dir: Path, run_meta: dict) -> None:
+        pass
+
+    def outputs(self, *args: object, **kwargs: object) -> None:
+        pass
+
+    node = outputs
+
+    def close(self, status: str) -> dict:
+        return {}
+
+
+def timed_run(pipeline, registry, record: bool) -> tuple[float, float]:  # type: ignore[no-untyped-def]
+    """(wall s, recorder busy s) of one run."""
+    real = runner.RunRecorder
+    runner.RunRecorder = real if record else NullRecorder  # type: ignore[misc]
+    try:
+        with tempfile.TemporaryDirectory() as tmp:
+            t0 = time.perf_counter()
+            result = run_pipeline(pipeline, Path(tmp) / "run", registry, log=lambda s: None)
+            return time.perf_counter() - t0, sum(n.record_s for n in result.nodes.values())
+    finally:
+        runner.RunRecorder = real  # type: ignore[misc]
+
+
+def measure(frames: int, size: str, resolution: int, repeats: int) -> tuple[float, float, float]:
+    """Best-of-``repeats`` (recorded wall s, baseline wall s, recorder busy s), interleaved."""
+    registry = load_registry()
+    w, h = size.split("x")
+    overrides = [f"source.frames={frames}", f"source.width={w}", f"source.height={h}", f"hull.resolution={resolution}"]
+    pipeline, _ = load_pipeline(PIPELINE, registry, overrides)
+    timed_run(pipeline, registry, True)  # warm caches (imports, ray grids) before timing either
+    recorded, baseline, busy = [], [], []
+    for _ in range(repeats):
+        wall, rec = timed_run(pipeline, registry, True)
+        recorded.append(wall)
+        busy.append(rec)
+        baseline.append(timed_run(pipeline, registry, False)[0])
+    return min(recorded), min(baseline), min(busy)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--frames", type=int, nargs="+", default=[1, 4])
+    ap.add_argument("--sizes", nargs="+", default=["320x240", "640x480"])
+    ap.add_argument("--resolution", type=int, default=96)
+    ap.add_argument("--repeats", type=int, default=3)
+    args = ap.parse_args()
+    print(f"{'frames':>6} {'size':>8} {'recorded s':>10} {'baseline s':>10} {'writer busy s':>13} {'overhead':>9}")
+    for size in args.sizes:
+        for frames in args.frames:
+            rec, base, busy = measure(frames, size, args.resolution, args.repeats)
+            print(f"{frames:>6} {size:>8} {rec:10.2f} {base:10.2f} {busy:13.2f} {(rec - base) / rec:9.1%}")
+
+
+if __name__ == "__main__":
+    main()

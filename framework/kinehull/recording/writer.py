@@ -1,0 +1,75 @@
+"""Both recorders behind one background thread, so that encoding, compressing and writing a
+stage's outputs overlaps the next stage's work. Jobs run in submission order, so a node's
+metadata still follows its outputs on disk."""
+
+from __future__ import annotations
+
+import queue
+import threading
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from kinehull.artifacts import Artifact
+from kinehull.recording.mcap_store import McapRecorder
+from kinehull.recording.rerun_log import RerunRecorder
+
+
+class RunRecorder:
+    """Writes ``run.mcap`` and ``run.rrd`` from a worker thread; ``close`` drains and finishes both."""
+
+    def __init__(self, out_dir: Path, run_meta: dict[str, str]) -> None:
+        self.mcap = McapRecorder(out_dir / "run.mcap", run_meta)
+        self.rrd = RerunRecorder(out_dir / "run.rrd", run_meta["run_id"])
+        self._jobs: queue.Queue[Callable[[], None] | None] = queue.Queue()
+        self._error: BaseException | None = None
+        self._record_s: dict[str, float] = {}
+        self._thread = threading.Thread(target=self._work, name="kinehull-recorder", daemon=True)
+        self._thread.start()
+
+    def _work(self) -> None:
+        while (job := self._jobs.get()) is not None:
+            if self._error is None:
+                try:
+                    job()
+                except BaseException as exc:  # reported on the main thread at the next call
+                    self._error = exc
+
+    def _submit(self, job: Callable[[], None]) -> None:
+        if self._error is not None:
+            raise RuntimeError(f"recording failed: {self._error}") from self._error
+        self._jobs.put(job)
+
+    def outputs(self, node: str, outputs: dict[str, Artifact | None], iteration: int | None = None) -> None:
+        """Record a node's outputs (or one iteration of a composite stage)."""
+
+        def job() -> None:
+            t0 = time.perf_counter()
+            for port, art in outputs.items():
+                if art is not None:
+                    self.mcap.write_artifact(node, port, art, iteration)
+                    self.rrd.write_artifact(node, port, art, iteration)
+            self._record_s[node] = self._record_s.get(node, 0.0) + time.perf_counter() - t0
+
+        self._submit(job)
+
+    def node(self, node: str, info: dict[str, Any], markdown: str | None = None) -> None:
+        """Record a node's metadata after its outputs; ``record_s`` is filled in here."""
+
+        def job() -> None:
+            self.mcap.write_node(node, {**info, "record_s": self._record_s.get(node, 0.0)})
+            if markdown is not None:
+                self.rrd.write_node(node, markdown)
+
+        self._submit(job)
+
+    def close(self, status: str) -> dict[str, float]:
+        """Drain the queue, finish both files; returns recording seconds per node."""
+        self._jobs.put(None)
+        self._thread.join()
+        self.mcap.close(status if self._error is None else "failed")
+        self.rrd.close()
+        if self._error is not None:
+            raise RuntimeError(f"recording failed: {self._error}") from self._error
+        return dict(self._record_s)

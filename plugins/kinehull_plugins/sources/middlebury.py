@@ -1,0 +1,90 @@
+"""Middlebury multi-view stereo format (Seitz et al. CVPR 2006), e.g. ``dinoSparseRing``.
+
+``<name>_par.txt``: first line the image count, then per image
+``imgname.png k11 k12 k13 k21 k22 k23 k31 k32 k33 r11 .. r33 t1 t2 t3`` with ``P = K [R | t]``, image
+origin top-left (x right, y down): exactly kinehull's ``Camera`` convention (no distortion).
+Silhouettes follow the dataset README's recipe: threshold at 0.19 (colour values 0..1), dilate by 10 px,
+erode by 7 px (disk structuring elements). Pure functions; no framework.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from kinehull.geometry.camera import Camera
+
+
+def read_par(path: str | Path) -> list[tuple[str, np.ndarray, np.ndarray, np.ndarray]]:
+    """``*_par.txt`` -> list of (image name, K (3, 3), R (3, 3), t (3,)). ValueError names the file and line."""
+    path = Path(path)
+    lines = [ln for ln in path.read_text().splitlines() if ln.strip()]
+    if not lines:
+        raise ValueError(f"{path}: empty camera parameter file")
+    try:
+        count = int(lines[0].split()[0])
+    except ValueError:
+        raise ValueError(f"{path}: line 1 should be the image count, got {lines[0]!r}") from None
+    if len(lines) - 1 != count:
+        raise ValueError(f"{path}: header says {count} images but {len(lines) - 1} lines follow")
+    out = []
+    for n, ln in enumerate(lines[1:], start=2):
+        parts = ln.split()
+        if len(parts) != 22:
+            raise ValueError(f"{path}: line {n} has {len(parts)} fields, expected 22 (name, K 9, R 9, t 3)")
+        try:
+            vals = np.array([float(x) for x in parts[1:]])
+        except ValueError:
+            raise ValueError(f"{path}: line {n} has a non-numeric camera parameter") from None
+        K, R, t = vals[:9].reshape(3, 3), vals[9:18].reshape(3, 3), vals[18:]
+        if not np.allclose(R @ R.T, np.eye(3), atol=1e-4):
+            raise ValueError(f"{path}: line {n} ({parts[0]}): R is not a rotation")
+        out.append((parts[0], K, R, t))
+    return out
+
+
+def silhouette(image: np.ndarray, threshold: float = 0.19, dilate: int = 10, erode: int = 7) -> np.ndarray:
+    """image: (H, W, 3) uint8 RGB on a black background -> (H, W) bool silhouette (the README's recipe).
+
+    A pixel is foreground if any channel exceeds ``threshold`` (conservative: dark shadows on the object
+    stay in); the dilation then closes shadow holes and the erosion removes most of the added rim.
+    """
+    fg = (np.asarray(image).max(axis=2) > threshold * 255).astype(np.uint8)
+    if dilate > 0:
+        fg = cv2.dilate(fg, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * dilate + 1, 2 * dilate + 1)))
+    if erode > 0:
+        fg = cv2.erode(fg, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * erode + 1, 2 * erode + 1)))
+    return fg.astype(bool)
+
+
+def read_middlebury(folder: str | Path) -> tuple[list[Camera], np.ndarray, np.ndarray, list[bool]]:
+    """A Middlebury folder -> (cameras, images (C, H, W, 3) uint8 RGB, masks (C, H, W) bool, usable).
+
+    Finds the single ``*_par.txt``; ``usable[k]`` is True for the views listed in
+    ``*_good_silhouette_images.txt`` (all True when that file is absent). Camera names are the image
+    stems. Raises FileNotFoundError / ValueError naming the file.
+    """
+    folder = Path(folder)
+    pars = sorted(folder.glob("*_par.txt"))
+    if len(pars) != 1:
+        raise FileNotFoundError(f"{folder}: expected one *_par.txt, found {[p.name for p in pars]}")
+    entries = read_par(pars[0])
+    goods = sorted(folder.glob("*_good_silhouette_images.txt"))
+    good = set(goods[0].read_text().split()) if goods else None
+    cameras, images, masks, usable = [], [], [], []
+    for name, K, R, t in entries:
+        path = folder / name
+        bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
+        if bgr is None:
+            raise FileNotFoundError(f"{path}: missing or unreadable image (listed in {pars[0].name})")
+        rgb = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+        if images and rgb.shape != images[0].shape:
+            raise ValueError(f"{path}: image size {rgb.shape[:2]} differs from {images[0].shape[:2]}")
+        h, w = rgb.shape[:2]
+        cameras.append(Camera(Path(name).stem, w, h, K, R, t))
+        images.append(rgb)
+        masks.append(silhouette(rgb))
+        usable.append(True if good is None else name in good)
+    return cameras, np.stack(images), np.stack(masks), usable

@@ -1,0 +1,88 @@
+"""Source stage: the synthetic studio, rendering its capture on the fly (no files needed)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+from pydantic import Field
+
+from kinehull.artifacts import CameraRig, FrameViews, GroundTruth, MultiViewSequence
+from kinehull.stage import Context, Params, Port, Stage
+from kinehull_plugins.studio.body import BodyParams
+from kinehull_plugins.studio.capture import StudioCapture, StudioSpec
+from kinehull_plugins.studio.noise import NoiseParams
+from kinehull_plugins.studio.texture import Light
+
+
+class StudioParams(Params):
+    motion: str = Field("turntable", description="turntable | exercise:<joint> | bvh:<path to .bvh>")
+    frames: int = Field(25, ge=1, description="frame count (BVH: at most)")
+    width: int = Field(320, ge=16, le=4096)
+    height: int = Field(240, ge=16, le=4096)
+    cameras: int = Field(8, ge=2, le=64, description="cameras on the ring")
+    seed: int = Field(0, description="drives the motion's randomness and the noise")
+    fps: float | None = Field(None, gt=0, description="BVH: output frame rate (None: the file's)")
+    start: int = Field(0, ge=0, description="BVH: first source frame")
+    source_fps: float | None = Field(None, gt=0, description="BVH: override the file's frame rate")
+    light: Literal["lambert", "none"] = Field("lambert", description="Lambertian shading or pure albedo")
+    body: BodyParams = Field(default_factory=BodyParams, description="subject size (height m, build, ...)")
+    noise: NoiseParams = Field(default_factory=NoiseParams, description="silhouette/image/calibration faults")
+
+    def spec(self) -> StudioSpec:
+        return StudioSpec(
+            motion=self.motion,
+            frames=self.frames,
+            width=self.width,
+            height=self.height,
+            n_cameras=self.cameras,
+            body=self.body,
+            light=Light() if self.light == "lambert" else None,
+            noise=self.noise,
+            seed=self.seed,
+            fps=self.fps,
+            start=self.start,
+            source_fps=self.source_fps,
+        )
+
+
+@dataclass
+class StudioFrames:
+    """Renders frame k of a studio capture; the capture is rebuilt once per process (picklable)."""
+
+    spec: StudioSpec
+    _capture: StudioCapture | None = field(default=None, repr=False)
+
+    @property
+    def capture(self) -> StudioCapture:
+        if self._capture is None:
+            self._capture = StudioCapture(self.spec)
+        return self._capture
+
+    def __call__(self, k: int) -> FrameViews:
+        images, masks, _ = self.capture.render_frame(k)
+        return FrameViews(tuple(images), tuple(masks))
+
+    def __getstate__(self) -> dict[str, Any]:
+        return {"spec": self.spec, "_capture": None}
+
+
+class StudioSource(Stage):
+    """Synthetic capture of an articulated textured human on a camera ring, with exact ground truth."""
+
+    kind = "source"
+    name = "studio"
+    Params = StudioParams
+    outputs = {
+        "sequence": Port(MultiViewSequence, "rendered images and silhouettes (noise applied)"),
+        "ground_truth": Port(GroundTruth, "part poses, joint parameters and centres, hinge axes, body"),
+    }
+
+    def run(self, ctx: Context) -> dict:
+        p: StudioParams = self.params  # type: ignore[assignment]
+        loader = StudioFrames(p.spec())
+        capture = loader.capture
+        rig = CameraRig(tuple(capture.cameras))
+        gt = GroundTruth(capture.metadata(), {k: np.asarray(v) for k, v in capture.ground_truth().items()})
+        return {"sequence": MultiViewSequence(rig, capture.frame_names, loader), "ground_truth": gt}

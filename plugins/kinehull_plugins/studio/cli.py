@@ -1,0 +1,128 @@
+"""``kinehull studio render``: render a synthetic capture to disk.
+
+``add_studio_commands(subparsers)`` plugs the command into any argparse CLI; ``main`` runs it alone
+(``python -m kinehull_plugins.studio.cli render ...``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+from .body import BodyParams
+from .noise import NoiseParams
+from .texture import Light
+
+# (flag, NoiseParams field, type, help)
+_NOISE_FLAGS = (
+    ("--jitter", "boundary_jitter_px", float, "silhouette boundary jitter, pixels (std-dev)"),
+    ("--holes", "holes", int, "holes punched in each mask"),
+    ("--hole-radius", "hole_radius_px", float, "hole radius, pixels"),
+    ("--blobs", "blobs", int, "spurious blobs added to each mask"),
+    ("--blob-radius", "blob_radius_px", float, "blob radius, pixels"),
+    ("--image-noise", "image_sigma", float, "Gaussian pixel noise, grey levels (std-dev)"),
+    ("--color-gain", "color_gain", float, "per-camera colour gain error (relative std-dev)"),
+    ("--color-offset", "color_offset", float, "per-camera colour offset error, grey levels (std-dev)"),
+    ("--calib-rot", "calib_rotation_deg", float, "calibration rotation error, degrees (std-dev)"),
+    ("--calib-trans", "calib_translation_m", float, "calibration camera-centre error, metres (std-dev)"),
+    ("--calib-focal", "calib_focal_rel", float, "calibration focal length error (relative std-dev)"),
+    ("--drop-rate", "drop_rate", float, "probability that a camera lacks a frame"),
+)
+
+
+def _configure(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--motion", required=True, help="turntable | exercise:<joint> | bvh:<path>")
+    p.add_argument("--frames", type=int, default=25, help="number of frames (BVH: at most)")
+    p.add_argument("--out", required=True, type=Path, help="output folder (EasyMocap layout)")
+    p.add_argument("--width", type=int, default=320)
+    p.add_argument("--height", type=int, default=240)
+    p.add_argument("--cameras", type=int, default=8, help="cameras on the ring")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--fps", type=float, default=None, help="BVH: output frame rate (default the file's)")
+    p.add_argument("--start", type=int, default=0, help="BVH: first source frame")
+    p.add_argument("--source-fps", type=float, default=None, help="BVH: override the file's frame rate")
+    p.add_argument("--body-height", type=float, default=1.75, help="subject height, metres")
+    p.add_argument("--build", type=float, default=1.0, help="subject girth factor")
+    p.add_argument("--distortion", type=float, default=None, help="radial k1 of every camera (default none)")
+    p.add_argument("--light", choices=("lambert", "none"), default="lambert", help="shading: Lambertian or pure albedo")
+    p.add_argument("--force", action="store_true", help="write into a non-empty --out")
+    g = p.add_argument_group("noise (all off by default)")
+    for flag, name, typ, help_ in _NOISE_FLAGS:
+        g.add_argument(
+            flag, dest=name, type=typ, default=getattr(NoiseParams(), name), metavar=typ.__name__.upper(), help=help_
+        )
+
+
+def add_studio_commands(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    """Add ``studio render`` to an argparse subparsers object; returns the ``studio`` parser.
+
+    The render parser sets ``func=run_render``.
+    """
+    studio = subparsers.add_parser("studio", help="synthetic capture studio")
+    sub = studio.add_subparsers(dest="studio_command", metavar="COMMAND", required=True)
+    render = sub.add_parser("render", help="render a synthetic multi-camera capture with ground truth")
+    _configure(render)
+    render.set_defaults(func=run_render)
+    return studio
+
+
+def spec_from_args(args: argparse.Namespace):
+    """The StudioSpec the parsed arguments describe."""
+    from .capture import StudioSpec
+
+    noise = NoiseParams(**{name: getattr(args, name) for _, name, _, _ in _NOISE_FLAGS})
+    return StudioSpec(
+        motion=args.motion,
+        frames=args.frames,
+        width=args.width,
+        height=args.height,
+        n_cameras=args.cameras,
+        body=BodyParams(height=args.body_height, build=args.build, seed=args.seed),
+        light=None if args.light == "none" else Light(),
+        noise=noise,
+        seed=args.seed,
+        fps=args.fps,
+        start=args.start,
+        source_fps=args.source_fps,
+        rig={} if args.distortion is None else {"distortion": args.distortion},
+    )
+
+
+def run_render(args: argparse.Namespace) -> int:
+    """Render the capture described by args into ``args.out``; 0 on success, 2 on a bad request."""
+    from .capture import StudioCapture, write_dataset
+
+    out: Path = args.out
+    if out.exists() and any(out.iterdir()) and not args.force:
+        print(f"studio render: {out} is not empty (use --force to write into it)", file=sys.stderr)
+        return 2
+    try:
+        capture = StudioCapture(spec_from_args(args))
+    except (ValueError, OSError) as exc:
+        print(f"studio render: {exc}", file=sys.stderr)
+        return 2
+    n_cams = len(capture.cameras)
+    print(
+        f"studio render: {args.motion}, {len(capture)} frames x {n_cams} cameras at {args.width}x{args.height} -> {out}"
+    )
+    t0 = time.perf_counter()
+
+    def progress(k: int, n: int) -> None:
+        print(f"  frame {k + 1}/{n} ({capture.frame_names[k]})  {time.perf_counter() - t0:.1f} s", flush=True)
+
+    write_dataset(capture, out, progress)
+    print(f"studio render: done in {time.perf_counter() - t0:.1f} s")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="kinehull-studio")
+    add_studio_commands(parser.add_subparsers(dest="command", required=True))
+    args = parser.parse_args(["studio", *(argv if argv is not None else sys.argv[1:])])
+    return args.func(args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
