@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import typing
 from importlib import metadata
 from typing import Any
 
@@ -35,6 +36,13 @@ class Registry:
             raise RegistryError(
                 f"stage variant {stage.key()} registered twice ({self._stages[key].__module__} and {stage.__module__})"
             )
+        for name, f in stage.Params.model_fields.items():
+            # TOML has no null: a resolved pipeline leaves None out, which must mean the default.
+            if f.default is not None and not f.is_required() and _accepts_none(f.annotation):
+                raise RegistryError(
+                    f"{stage.key()}: parameter {name!r} accepts None but defaults to "
+                    f"{f.default!r}; TOML cannot write None, so its default must be None"
+                )
         for field, kind in stage.slots.items():
             if field not in stage.Params.model_fields or kind not in KINDS:
                 raise RegistryError(f"{stage.key()}: slot {field!r} must be a parameter and name a known kind")
@@ -61,6 +69,10 @@ class Registry:
     def distributions(self) -> dict[str, str]:
         """Plugin distributions and versions, for the run record."""
         return {dist.project_name: dist.version for _, dist in self.pm.list_plugin_distinfo()}
+
+
+def _accepts_none(annotation: Any) -> bool:
+    return annotation is type(None) or type(None) in typing.get_args(annotation)
 
 
 def plugin_manager(extra_plugins: tuple[Any, ...] = ()) -> pluggy.PluginManager:

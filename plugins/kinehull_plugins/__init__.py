@@ -6,12 +6,31 @@ from kinehull.hookspec import hookimpl
 
 @hookimpl
 def kinehull_register_stages(register):  # type: ignore[no-untyped-def]
-    from kinehull_plugins.exporters.ply import HullPly
-    from kinehull_plugins.hull.plugin import VoxelCarving
+    from kinehull_plugins.aligner.plugin import SilhouetteLm, TemporalSfsLm
+    from kinehull_plugins.csp.plugin import BoundingEdgeCsp, VoxelSurfaceCsp
+    from kinehull_plugins.evaluation.plugin import RigidSfsEvaluator
+    from kinehull_plugins.exporters.json_files import MotionsJson
+    from kinehull_plugins.exporters.ply import CspsPly, HullPly
+    from kinehull_plugins.hull.plugin import RefinedVoxelHull, VoxelCarving
     from kinehull_plugins.sources.easymocap import EasyMocapSource
+    from kinehull_plugins.sources.middlebury_stage import MiddleburySource
     from kinehull_plugins.sources.studio import StudioSource
 
-    for stage in (EasyMocapSource, StudioSource, VoxelCarving, HullPly):
+    for stage in (
+        EasyMocapSource,
+        StudioSource,
+        MiddleburySource,
+        BoundingEdgeCsp,
+        VoxelSurfaceCsp,
+        TemporalSfsLm,
+        SilhouetteLm,
+        VoxelCarving,
+        RefinedVoxelHull,
+        RigidSfsEvaluator,
+        HullPly,
+        CspsPly,
+        MotionsJson,
+    ):
         register(stage)
 
 

@@ -1,12 +1,13 @@
-"""Hull stage: the classic voxel visual hull of one frame."""
+"""Hull stages: the classic voxel visual hull of one frame, and the refined hull of a whole sequence."""
 
 from __future__ import annotations
 
 from pydantic import Field
 
-from kinehull.artifacts import MultiViewSequence, VoxelHull
+from kinehull.artifacts import MultiViewSequence, RigidMotions, VoxelHull
 from kinehull.stage import Context, Params, Port, Stage, StageError
 from kinehull_plugins.hull.carving import Grid, auto_bounds, carve
+from kinehull_plugins.hull.refined import refined_hull
 
 
 class VoxelCarvingParams(Params):
@@ -44,4 +45,39 @@ class VoxelCarving(Stage):
             raise StageError(f"frame {sequence.frame_names[p.frame]!r}: {exc}") from None
         grid = Grid.from_bounds(bounds, p.resolution)
         occupancy = carve(cams, masks, grid, p.outside_keeps)
+        return {"hull": VoxelHull(occupancy, grid.origin, grid.voxel_size)}
+
+
+class RefinedHullParams(Params):
+    resolution: int = Field(96, ge=4, le=1024, description="voxels along the longest side of the bounding box")
+    part: int = Field(0, ge=0, description="row of the motions to use")
+    bounds: tuple[tuple[float, float, float], tuple[float, float, float]] | None = Field(
+        None, description="box in the reference pose, metres (None: the reference frame's hull box)"
+    )
+    outside_keeps: bool = Field(False, description="a voxel projecting outside an image is kept by that camera")
+
+
+class RefinedVoxelHull(Stage):
+    """Refined visual hull (temporal SFS): every camera of every frame carves the reference pose."""
+
+    kind = "hull"
+    name = "refined-voxel"
+    Params = RefinedHullParams
+    inputs = {"sequence": Port(MultiViewSequence), "motions": Port(RigidMotions)}
+    outputs = {"hull": Port(VoxelHull, "in the reference pose")}
+
+    def run(self, ctx: Context, sequence: MultiViewSequence, motions: RigidMotions) -> dict:
+        p: RefinedHullParams = self.params  # type: ignore[assignment]
+        F = len(sequence)
+        if motions.poses.shape[1] != F:
+            raise StageError(f"motions cover {motions.poses.shape[1]} frames, the sequence {F}")
+        if p.part >= len(motions.part_names):
+            raise StageError(f"part {p.part} requested, the motions have {len(motions.part_names)}")
+        cams = [sequence.rig.cameras] * F
+        masks = [sequence.frame(k).masks for k in range(F)]
+        grid = None if p.bounds is None else Grid.from_bounds(p.bounds, p.resolution)
+        try:
+            occupancy, grid = refined_hull(cams, masks, motions.poses[p.part], grid, p.resolution, p.outside_keeps)
+        except ValueError as exc:
+            raise StageError(str(exc)) from None
         return {"hull": VoxelHull(occupancy, grid.origin, grid.voxel_size)}

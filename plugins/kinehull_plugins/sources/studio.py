@@ -17,7 +17,7 @@ from kinehull_plugins.studio.texture import Light
 
 
 class StudioParams(Params):
-    motion: str = Field("turntable", description="turntable | exercise:<joint> | bvh:<path to .bvh>")
+    motion: str = Field("turntable", description="turntable[:<deg per frame>] | exercise:<joint> | bvh:<path to .bvh>")
     frames: int = Field(25, ge=1, description="frame count (BVH: at most)")
     width: int = Field(320, ge=16, le=4096)
     height: int = Field(240, ge=16, le=4096)

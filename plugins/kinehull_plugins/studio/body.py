@@ -155,6 +155,17 @@ class Subject(ABC):
                 low = np.minimum(low, prim.lowest_z(T[:, p]))
         return low
 
+    def inside(self, pose: np.ndarray, points: np.ndarray) -> np.ndarray:
+        """pose: (n_dof,); points: (N, 3) world -> (N,) bool, inside the union of all parts."""
+        T = self.forward(pose)
+        out = np.zeros(len(points), dtype=bool)
+        for p in range(len(self.part_names)):
+            R, t = T[p, :3, :3], T[p, :3, 3]
+            local = (points - t) @ R  # world -> part-local: Rᵀ (X - t), row-wise
+            for prim in self.part_primitives(p):
+                out |= prim.implicit(local) <= 0
+        return out
+
 
 @dataclass(frozen=True)
 class BodyParams:

@@ -38,7 +38,8 @@ LABEL_BACKGROUND = 255
 class StudioSpec:
     """Everything that determines a capture.
 
-    motion: ``turntable`` | ``exercise:<joint>`` | ``bvh:<path>``. frames: frame count (for BVH the
+    motion: ``turntable[:<degrees per frame>]`` (default one full turn over the frames) |
+    ``exercise:<joint>`` | ``bvh:<path>``. frames: frame count (for BVH the
     most frames taken, from ``start``, at ``fps`` (None: the file's rate; ``source_fps`` overrides
     the file's rate)). light: None renders pure albedo. rig: extra ``ring_rig`` keyword arguments.
     """
@@ -67,8 +68,16 @@ def motion_poses(spec: StudioSpec, subject: ArticulatedHuman) -> tuple[np.ndarra
     """(F, 22) poses for the spec's motion, the frame rate when known (BVH) else ``spec.fps``, and
     JSON-able details of the motion source."""
     kind, _, arg = spec.motion.partition(":")
-    if kind == "turntable" and not arg:
-        return turntable(spec.frames, subject=subject, seed=spec.seed), spec.fps, {"kind": "turntable"}
+    if kind == "turntable":
+        try:
+            step = float(arg) if arg else None
+        except ValueError:
+            raise ValueError(f"motion {spec.motion!r}: turntable:<degrees per frame> needs a number") from None
+        return (
+            turntable(spec.frames, subject=subject, degrees_per_frame=step, seed=spec.seed),
+            spec.fps,
+            {"kind": "turntable"},
+        )
     if kind == "exercise":
         return exercise(arg, spec.frames, spec.seed, subject=subject), spec.fps, {"kind": "exercise", "joint": arg}
     if kind == "bvh" and arg:
@@ -82,7 +91,9 @@ def motion_poses(spec: StudioSpec, subject: ArticulatedHuman) -> tuple[np.ndarra
             "source_frames": r.source_frames.tolist(),
         }
         return r.poses, r.fps, info
-    raise ValueError(f"motion {spec.motion!r}: expected 'turntable', 'exercise:<joint>' or 'bvh:<path>'")
+    raise ValueError(
+        f"motion {spec.motion!r}: expected 'turntable[:<deg per frame>]', 'exercise:<joint>' or 'bvh:<path>'"
+    )
 
 
 class StudioCapture:

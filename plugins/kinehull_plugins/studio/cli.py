@@ -33,7 +33,7 @@ _NOISE_FLAGS = (
 
 
 def _configure(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--motion", required=True, help="turntable | exercise:<joint> | bvh:<path>")
+    p.add_argument("--motion", required=True, help="turntable[:<deg per frame>] | exercise:<joint> | bvh:<path>")
     p.add_argument("--frames", type=int, default=25, help="number of frames (BVH: at most)")
     p.add_argument("--out", required=True, type=Path, help="output folder (EasyMocap layout)")
     p.add_argument("--width", type=int, default=320)

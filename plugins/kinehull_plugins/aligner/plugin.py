@@ -1,0 +1,98 @@
+"""Aligner stages: temporal SFS over a whole sequence (paper §2.3), one rigid part."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import numpy as np
+from pydantic import Field
+
+from kinehull.artifacts import MultiViewSequence, RigidMotions, SurfacePoints
+from kinehull.stage import Context, Params, Port, Stage, StageError
+from kinehull_plugins.aligner.error import DEFAULT_ALPHA, DEFAULT_TAU, MIN_CSPS, CSPSet, FrameImages
+from kinehull_plugins.aligner.sequence import align_sequence
+
+
+class TemporalSfsParams(Params):
+    reference: int = Field(0, ge=0, description="reference frame: M_ref = identity")
+    strategy: Literal["chain+refine", "chain", "to-reference"] = Field(
+        "chain+refine", description="chain pairwise (small motions), then re-align each frame to the reference"
+    )
+    alpha: float = Field(DEFAULT_ALPHA, gt=0, description="weight of squared silhouette pixels vs colour units")
+    tau: float = Field(DEFAULT_TAU, gt=0, description="pixels over which the colour term fades at contours")
+    loss: Literal["linear", "huber", "soft_l1", "cauchy", "arctan"] = Field("cauchy", description="robust loss")
+    f_scale: float = Field(5.0, gt=0, description="robust loss scale, colour units")
+    levels: int = Field(2, ge=1, le=5, description="image pyramid levels, coarse to fine")
+    max_iters: int = Field(30, ge=1, description="LM iterations per solve")
+    jacobian: Literal["analytic", "numeric"] = Field("analytic", description="Jacobian of the residuals")
+    max_points: int = Field(1500, ge=0, description="random subset of CSPs per frame (0: all)")
+    min_points: int = Field(MIN_CSPS, ge=3, description="fewer usable CSPs in a frame is an error")
+
+
+class TemporalSfsLm(Stage):
+    """6-DOF motion of every frame by Levenberg-Marquardt on the two-way colour + silhouette error."""
+
+    kind = "aligner"
+    name = "temporal-sfs-lm"
+    Params = TemporalSfsParams
+    error = "full"
+    inputs = {"points": Port(SurfacePoints), "sequence": Port(MultiViewSequence)}
+    outputs = {"motions": Port(RigidMotions, "X_t = M_t X_ref for the one rigid part")}
+
+    def run(self, ctx: Context, points: SurfacePoints, sequence: MultiViewSequence) -> dict:
+        p: TemporalSfsParams = self.params  # type: ignore[assignment]
+        F = len(sequence)
+        if len(points) != F:
+            raise StageError(f"{len(points)} frames of points for a sequence of {F} frames")
+        if p.reference >= F:
+            raise StageError(f"reference frame {p.reference} outside 0..{F - 1}")
+        rng = ctx.rng()
+        csps = []
+        for f in points.frames:
+            keep = np.arange(len(f["positions"]))
+            if 0 < p.max_points < len(keep):
+                keep = np.sort(rng.choice(keep, p.max_points, replace=False))
+            csps.append(CSPSet(f["positions"][keep], f["colors"][keep], f["visible"][keep]))
+        frames = []
+        for k, name in enumerate(sequence.frame_names):
+            views = sequence.frame(k)
+            frames.append(FrameImages(sequence.rig.cameras, np.stack(views.images), np.stack(views.masks), name))
+        try:
+            poses, infos = align_sequence(
+                csps,
+                frames,
+                p.reference,
+                p.strategy,
+                progress=lambda done, total, msg: ctx.progress("aligning", done, total),
+                alpha=p.alpha,
+                tau=p.tau,
+                error=self.error,
+                jacobian=p.jacobian,
+                loss=p.loss,
+                f_scale=p.f_scale,
+                levels=p.levels,
+                max_iters=p.max_iters,
+                min_csps=p.min_points,
+            )
+        except ValueError as exc:
+            raise StageError(str(exc)) from None
+        residuals = np.full((1, F), np.nan)
+        residuals[0, p.reference] = 0.0
+        for t, info in _final_infos(F, p.reference, p.strategy, infos):
+            residuals[0, t] = info.rms
+        motions = RigidMotions(poses[None], ("object",), tuple(sequence.frame_names), p.reference, residuals)
+        return {"motions": motions}
+
+
+def _final_infos(F: int, reference: int, strategy: str, infos: list) -> list:
+    """(frame, AlignInfo) of the last alignment that set each frame's pose."""
+    others = [t for t in range(reference + 1, F)] + [t for t in range(reference - 1, -1, -1)]
+    last = infos[-len(others) :] if others else []
+    return list(zip(others, last))
+
+
+class SilhouetteLm(TemporalSfsLm):
+    """The same alignment with the silhouette term only (Eq. 2): no colour, for comparison."""
+
+    name = "silhouette-lm"
+    error = "silhouette"

@@ -1,0 +1,86 @@
+"""CSP extractor stages: bounding edges and coloured surface points of every frame (paper §2.1-2.2)."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, Literal
+
+import numpy as np
+from pydantic import Field
+
+from kinehull.artifacts import FrameViews, MultiViewSequence, SurfacePoints
+from kinehull.geometry.camera import Camera
+from kinehull.stage import Context, Params, Port, Stage, StageError
+from kinehull_plugins.csp.surface_points import extract_csps
+from kinehull_plugins.csp.voxel_surface import extract_voxel_surface_points
+
+
+@dataclass(frozen=True)
+class FrameExtractor:
+    """Runs an extractor on one frame's views (picklable for process executors)."""
+
+    fn: Callable[..., Any]
+    cameras: tuple[Camera, ...]
+    options: tuple[tuple[str, Any], ...]
+
+    def __call__(self, item: tuple[str, FrameViews]) -> Any:
+        name, views = item
+        try:
+            return self.fn(self.cameras, np.stack(views.images), np.stack(views.masks), **dict(self.options))
+        except ValueError as exc:
+            raise StageError(f"frame {name!r}: {exc}") from None
+
+
+def _extract_all(ctx: Context, sequence: MultiViewSequence, fn: Callable[..., Any], options: dict) -> SurfacePoints:
+    extractor = FrameExtractor(fn, sequence.rig.cameras, tuple(options.items()))
+    items = [(name, sequence.frame(k)) for k, name in enumerate(sequence.frame_names)]
+    per_frame = ctx.map(extractor, items, "extracting surface points")
+    for name, pts in zip(sequence.frame_names, per_frame):
+        if len(pts) == 0:
+            ctx.warn(f"frame {name!r}: every bounding edge is empty (silhouettes disagree); no surface points")
+    return SurfacePoints.from_objects(per_frame, sequence.frame_names, sequence.rig.names)
+
+
+class BoundingEdgeParams(Params):
+    step: int = Field(2, ge=1, description="boundary sampling step along each silhouette contour, pixels")
+    samples_per_edge: int = Field(24, ge=2, description="colour samples along each bounding edge")
+    refine: int = Field(8, ge=0, description="extra samples around the best one")
+    line_step: float = Field(0.5, gt=0, le=2, description="sampling step of projected rays, pixels")
+    select: Literal["variance", "midpoint"] = Field(
+        "variance", description="the CSP of an edge: minimum colour variance (paper) or the edge midpoint"
+    )
+    n_tests: int = Field(8, ge=1, description="points tested along the segment to a camera for visibility")
+    outside_keeps: bool = Field(False, description="a ray leaving another camera's image is not cut by it")
+
+
+class BoundingEdgeCsp(Stage):
+    """Exact image-based bounding edges and one minimum-colour-variance surface point per edge."""
+
+    kind = "csp"
+    name = "bounding-edge"
+    Params = BoundingEdgeParams
+    inputs = {"sequence": Port(MultiViewSequence)}
+    outputs = {"points": Port(SurfacePoints, "CSPs and bounding edges of every frame")}
+
+    def run(self, ctx: Context, sequence: MultiViewSequence) -> dict:
+        return {"points": _extract_all(ctx, sequence, extract_csps, self.params.model_dump())}
+
+
+class VoxelSurfaceParams(Params):
+    resolution: int = Field(96, ge=8, le=512, description="voxels along the longest side of the hull box")
+    n_tests: int = Field(8, ge=1, description="points tested along the segment to a camera for visibility")
+    outside_keeps: bool = Field(False, description="a voxel projecting outside an image is kept by that camera")
+
+
+class VoxelSurfaceCsp(Stage):
+    """Surface voxels of each frame's carved hull, coloured by the visible cameras (a baseline to compare)."""
+
+    kind = "csp"
+    name = "voxel-surface"
+    Params = VoxelSurfaceParams
+    inputs = {"sequence": Port(MultiViewSequence)}
+    outputs = {"points": Port(SurfacePoints, "surface voxel centres of every frame")}
+
+    def run(self, ctx: Context, sequence: MultiViewSequence) -> dict:
+        return {"points": _extract_all(ctx, sequence, extract_voxel_surface_points, self.params.model_dump())}

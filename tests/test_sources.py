@@ -1,0 +1,40 @@
+"""The studio source on the fly and the same capture written to disk read back identically."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from kinehull.pipeline import build_pipeline
+from kinehull.runner import run_pipeline
+from kinehull_plugins.sources.studio import StudioParams
+from kinehull_plugins.studio.capture import StudioCapture, write_dataset
+
+PARAMS = {"frames": 2, "width": 96, "height": 72, "cameras": 4, "noise": {"image_sigma": 2.0, "boundary_jitter_px": 1}}
+
+
+def test_studio_source_matches_the_dataset_it_writes(registry, tmp_path):
+    write_dataset(StudioCapture(StudioParams.model_validate(PARAMS).spec()), tmp_path / "cap")
+    raw = {"nodes": {
+        "live": {"kind": "source", "plugin": "studio", "params": PARAMS},
+        "disk": {"kind": "source", "plugin": "easymocap", "params": {"path": str(tmp_path / "cap")}},
+    }}
+    result = run_pipeline(build_pipeline(raw, registry), tmp_path / "run", registry, log=lambda s: None)
+    live, disk = result.output("live", "sequence"), result.output("disk", "sequence")
+    assert live.same_as(disk)
+    gt_live, gt_disk = result.output("live", "ground_truth"), result.output("disk", "ground_truth")
+    assert gt_live.arrays.keys() == gt_disk.arrays.keys()
+    assert all(np.array_equal(gt_live.arrays[k], gt_disk.arrays[k]) for k in gt_live.arrays)
+    assert gt_disk.meta["dof_names"] == gt_live.meta["dof_names"] and len(gt_disk.meta["dof_names"]) == 22
+
+
+def test_studio_parameters_are_validated(registry):
+    import pytest
+
+    from kinehull.pipeline import PipelineError
+
+    raw = {"nodes": {"s": {"kind": "source", "plugin": "studio", "params": {"noise": {"image_sgma": 1}}}}}
+    with pytest.raises(PipelineError, match="node 's' .*parameter 'noise.image_sgma'"):
+        build_pipeline(raw, registry)
+    raw["nodes"]["s"]["params"] = {"light": "sun"}
+    with pytest.raises(PipelineError, match="parameter 'light'"):
+        build_pipeline(raw, registry)
