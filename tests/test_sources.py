@@ -14,10 +14,12 @@ PARAMS = {"frames": 2, "width": 96, "height": 72, "cameras": 4, "noise": {"image
 
 def test_studio_source_matches_the_dataset_it_writes(registry, tmp_path):
     write_dataset(StudioCapture(StudioParams.model_validate(PARAMS).spec()), tmp_path / "cap")
-    raw = {"nodes": {
-        "live": {"kind": "source", "plugin": "studio", "params": PARAMS},
-        "disk": {"kind": "source", "plugin": "easymocap", "params": {"path": str(tmp_path / "cap")}},
-    }}
+    raw = {
+        "nodes": {
+            "live": {"kind": "source", "plugin": "studio", "params": PARAMS},
+            "disk": {"kind": "source", "plugin": "easymocap", "params": {"path": str(tmp_path / "cap")}},
+        }
+    }
     result = run_pipeline(build_pipeline(raw, registry), tmp_path / "run", registry, log=lambda s: None)
     live, disk = result.output("live", "sequence"), result.output("disk", "sequence")
     assert live.same_as(disk)

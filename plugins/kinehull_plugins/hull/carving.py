@@ -57,23 +57,27 @@ def sample_masks(
     outside: bool = False,
     radius: float = 0.0,
     distance: np.ndarray | None = None,
+    tolerance_px: float = 0.0,
 ) -> np.ndarray:
     """points: (N, 3) -> (N,) bool, True where the point projects onto a silhouette pixel.
 
     mask: (H, W) bool. Points projecting outside the image (or behind the camera) get ``outside``.
     radius > 0 (metres) keeps a point whose ball of that radius may touch the silhouette: its
-    projected radius is compared with ``distance`` (pixels to the silhouette, from
-    ``silhouette_distance``), which makes carving conservative.
+    projected radius (plus half a pixel of rounding) is compared with ``distance`` (pixels to the
+    silhouette, from ``silhouette_distance``), which makes carving conservative. tolerance_px > 0
+    also keeps points up to that many pixels outside the silhouette (noisy boundaries).
     """
     uv = np.rint(camera.project(points))
     ok = camera.in_image(uv)
     result = np.full(len(points), outside)
     idx = uv[ok].astype(np.intp)
-    if radius > 0:
+    if radius > 0 or tolerance_px > 0:
         if distance is None:
             distance = silhouette_distance(mask)
-        pixels = radius * camera.K[0, 0] / np.maximum(camera.depth(points[ok]), 1e-9)
-        result[ok] = distance[idx[:, 1], idx[:, 0]] <= pixels + 0.5
+        allowed = np.full(len(idx), float(tolerance_px))
+        if radius > 0:
+            allowed += radius * camera.K[0, 0] / np.maximum(camera.depth(points[ok]), 1e-9) + 0.5
+        result[ok] = distance[idx[:, 1], idx[:, 0]] <= allowed
     else:
         result[ok] = mask[idx[:, 1], idx[:, 0]]
     return result
@@ -90,30 +94,35 @@ def carve(
     grid: Grid,
     outside_keeps: bool = False,
     conservative: bool = False,
+    tolerance_px: float = 0.0,
+    max_misses: int = 0,
 ) -> np.ndarray:
     """Occupancy (nx, ny, nz) bool of the voxels whose centre is inside every silhouette.
 
     masks: one (H, W) bool per camera. ``outside_keeps``: a voxel projecting outside an image is
     not carved by that camera (for rigs where the object leaves some views). ``conservative``: keep
-    a voxel if any part of it may project into every silhouette (nothing thin is lost).
+    a voxel if any part of it may project into every silhouette (nothing thin is lost). For noisy
+    silhouettes: ``tolerance_px`` keeps voxels that many pixels outside a silhouette, and
+    ``max_misses`` keeps voxels that fall outside at most that many silhouettes.
     """
     if len(cameras) != len(masks):
         raise ValueError(f"{len(cameras)} cameras but {len(masks)} silhouettes")
     radius = grid.voxel_size * np.sqrt(3) / 2 if conservative else 0.0
-    distances = [silhouette_distance(m) if conservative else None for m in masks]
+    use_distance = conservative or tolerance_px > 0
+    distances = [silhouette_distance(m) if use_distance else None for m in masks]
     total = int(np.prod(grid.shape))
     occupied = np.zeros(total, dtype=bool)
     for start in range(0, total, _CHUNK):
         stop = min(total, start + _CHUNK)
         pts = grid.centres(start, stop)
-        alive = np.ones(len(pts), dtype=bool)
+        misses = np.zeros(len(pts), dtype=np.int32)
         for cam, mask, dist in zip(cameras, masks, distances):
             # Only the voxels still alive are projected: most are carved by the first views.
-            idx = np.flatnonzero(alive)
+            idx = np.flatnonzero(misses <= max_misses)
             if idx.size == 0:
                 break
-            alive[idx] = sample_masks(cam, mask, pts[idx], outside_keeps, radius, dist)
-        occupied[start:stop] = alive
+            misses[idx] += ~sample_masks(cam, mask, pts[idx], outside_keeps, radius, dist, tolerance_px)
+        occupied[start:stop] = misses <= max_misses
     return occupied.reshape(grid.shape)
 
 

@@ -55,6 +55,10 @@ class RefinedHullParams(Params):
         None, description="box in the reference pose, metres (None: the reference frame's hull box)"
     )
     outside_keeps: bool = Field(False, description="a voxel projecting outside an image is kept by that camera")
+    max_miss_fraction: float = Field(
+        0.05, ge=0, lt=1, description="share of all views a voxel may fall outside of (noisy silhouettes)"
+    )
+    tolerance_px: float = Field(0.0, ge=0, description="keep voxels up to this many pixels outside a silhouette")
 
 
 class RefinedVoxelHull(Stage):
@@ -77,7 +81,10 @@ class RefinedVoxelHull(Stage):
         masks = [sequence.frame(k).masks for k in range(F)]
         grid = None if p.bounds is None else Grid.from_bounds(p.bounds, p.resolution)
         try:
-            occupancy, grid = refined_hull(cams, masks, motions.poses[p.part], grid, p.resolution, p.outside_keeps)
+            misses = int(p.max_miss_fraction * F * len(sequence.rig))
+            occupancy, grid = refined_hull(
+                cams, masks, motions.poses[p.part], grid, p.resolution, p.outside_keeps, p.tolerance_px, misses
+            )
         except ValueError as exc:
             raise StageError(str(exc)) from None
         return {"hull": VoxelHull(occupancy, grid.origin, grid.voxel_size)}

@@ -30,6 +30,8 @@ def refined_hull(
     grid: Grid | None = None,
     resolution: int = 96,
     outside_keeps: bool = False,
+    tolerance_px: float = 0.0,
+    max_misses: int = 0,
 ) -> tuple[np.ndarray, Grid]:
     """Occupancy (nx, ny, nz) bool of the refined hull in the reference pose, and its grid.
 
@@ -37,7 +39,8 @@ def refined_hull(
     poses: (F, 4, 4) ``X_t = M_t X_ref`` (e.g. from ``align_sequence``). grid: voxel grid in the
     reference pose; if None, the box of the reference-frame hull (``auto_bounds`` over the frame
     whose pose is closest to the identity) at ``resolution`` voxels along its longest side.
-    outside_keeps: as in ``carve``.
+    outside_keeps, tolerance_px, max_misses: as in ``carve`` (with hundreds of views, a noisy
+    boundary in a few of them would otherwise carve the true shape away).
     """
     poses = np.asarray(poses, dtype=np.float64)
     F = len(cameras_per_frame)
@@ -49,4 +52,4 @@ def refined_hull(
         grid = Grid.from_bounds(auto_bounds(virtual[ref], list(masks_per_frame[ref])), resolution)
     cams = [c for vc in virtual for c in vc]
     masks = [m for ms in masks_per_frame for m in ms]
-    return carve(cams, masks, grid, outside_keeps=outside_keeps), grid
+    return carve(cams, masks, grid, outside_keeps, tolerance_px=tolerance_px, max_misses=max_misses), grid

@@ -1,0 +1,56 @@
+"""align_pair accuracy on the analytic scene: noise-free, noisy, variants."""
+
+import numpy as np
+import pytest
+from aligner_fixtures import SMALL_MOTION, frame, key
+
+from kinehull.geometry import rigid
+from kinehull_plugins.aligner import align_pair
+
+
+def _err(M, M_true):
+    rot, trans = rigid.motion_error(M, M_true)
+    return float(rot), float(trans) * 1000
+
+
+def test_small_motion_recovered_noise_free():
+    f1, c1 = frame(key(np.eye(4)), "0")
+    f2, c2 = frame(key(SMALL_MOTION), "1")
+    M, info = align_pair(c1, f1, c2, f2)
+    rot, mm = _err(M, SMALL_MOTION)
+    assert rot < 0.2 and mm < 2.0, (rot, mm, info)
+    assert info.success and info.cost < info.initial_cost
+
+
+def test_small_motion_recovered_with_jitter_and_noise():
+    f1, c1 = frame(key(np.eye(4)), "0", noise=5.0, jitter=True, seed=3)
+    f2, c2 = frame(key(SMALL_MOTION), "1", noise=5.0, jitter=True, seed=4)
+    M, info = align_pair(c1, f1, c2, f2)
+    rot, mm = _err(M, SMALL_MOTION)
+    assert rot < 0.5 and mm < 5.0, (rot, mm, info)
+
+
+def test_inverse_direction_gives_inverse_motion():
+    f1, c1 = frame(key(np.eye(4)), "0")
+    f2, c2 = frame(key(SMALL_MOTION), "1")
+    M12, _ = align_pair(c1, f1, c2, f2)
+    M21, _ = align_pair(c2, f2, c1, f1)
+    rot, mm = _err(M12 @ M21, np.eye(4))
+    assert rot < 0.1 and mm < 1.0
+
+
+@pytest.mark.parametrize("variant", [{"error": "silhouette"}, {"jacobian": "numeric", "levels": 1}])
+def test_variants_converge(variant):
+    f1, c1 = frame(key(np.eye(4)), "0")
+    f2, c2 = frame(key(SMALL_MOTION), "1")
+    init = rigid.from_params(rigid.to_params(SMALL_MOTION) * 0.7)
+    M, _ = align_pair(c1, f1, c2, f2, init=init, **variant)
+    rot, mm = _err(M, SMALL_MOTION)
+    assert rot < 0.5 and mm < 5.0, (variant, rot, mm)
+
+
+def test_identity_when_frames_equal():
+    f1, c1 = frame(key(np.eye(4)), "0")
+    M, _ = align_pair(c1, f1, c1, f1, levels=1)
+    rot, mm = _err(M, np.eye(4))
+    assert rot < 0.05 and mm < 0.5
