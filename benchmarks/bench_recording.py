@@ -23,7 +23,7 @@ PIPELINE = Path(__file__).resolve().parents[1] / "pipelines" / "visual_hull.toml
 class NullRecorder:
     """Stands in for RunRecorder: records nothing."""
 
-    def __init__(self, out_dir: Path, run_meta: dict) -> None:
+    def __init__(self, out_dir: Path, run_meta: dict, compression: str = "lz4") -> None:
         pass
 
     def outputs(self, *args: object, **kwargs: object) -> None:
@@ -35,20 +35,20 @@ class NullRecorder:
         return {}
 
 
-def timed_run(pipeline, registry, record: bool) -> tuple[float, float]:  # type: ignore[no-untyped-def]
+def timed_run(pipeline, registry, record: bool, compression: str = "lz4") -> tuple[float, float]:  # type: ignore[no-untyped-def]
     """(wall s, recorder busy s) of one run."""
     real = runner.RunRecorder
     runner.RunRecorder = real if record else NullRecorder  # type: ignore[misc]
     try:
         with tempfile.TemporaryDirectory() as tmp:
             t0 = time.perf_counter()
-            result = run_pipeline(pipeline, Path(tmp) / "run", registry, log=lambda s: None)
+            result = run_pipeline(pipeline, Path(tmp) / "run", registry, log=lambda s: None, compression=compression)
             return time.perf_counter() - t0, sum(n.record_s for n in result.nodes.values())
     finally:
         runner.RunRecorder = real  # type: ignore[misc]
 
 
-def measure(frames: int, size: str, resolution: int, repeats: int) -> tuple[float, float, float]:
+def measure(frames: int, size: str, resolution: int, repeats: int, compression: str) -> tuple[float, float, float]:
     """Best-of-``repeats`` (recorded wall s, baseline wall s, recorder busy s), interleaved."""
     registry = load_registry()
     w, h = size.split("x")
@@ -57,7 +57,7 @@ def measure(frames: int, size: str, resolution: int, repeats: int) -> tuple[floa
     timed_run(pipeline, registry, True)  # warm caches (imports, ray grids) before timing either
     recorded, baseline, busy = [], [], []
     for _ in range(repeats):
-        wall, rec = timed_run(pipeline, registry, True)
+        wall, rec = timed_run(pipeline, registry, True, compression)
         recorded.append(wall)
         busy.append(rec)
         baseline.append(timed_run(pipeline, registry, False)[0])
@@ -69,13 +69,17 @@ def main() -> None:
     ap.add_argument("--frames", type=int, nargs="+", default=[1, 4])
     ap.add_argument("--sizes", nargs="+", default=["320x240", "640x480"])
     ap.add_argument("--resolution", type=int, default=96)
-    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--repeats", type=int, default=9)
+    ap.add_argument("--compression", nargs="+", default=["lz4", "zstd"])
     args = ap.parse_args()
-    print(f"{'frames':>6} {'size':>8} {'recorded s':>10} {'baseline s':>10} {'writer busy s':>13} {'overhead':>9}")
-    for size in args.sizes:
-        for frames in args.frames:
-            rec, base, busy = measure(frames, size, args.resolution, args.repeats)
-            print(f"{frames:>6} {size:>8} {rec:10.2f} {base:10.2f} {busy:13.2f} {(rec - base) / rec:9.1%}")
+    header = ("mcap", "frames", "size", "recorded s", "baseline s", "writer busy s", "overhead")
+    print(" ".join(f"{h:>{w}}" for h, w in zip(header, (5, 6, 8, 10, 10, 13, 9))))
+    for compression in args.compression:
+        for size in args.sizes:
+            for frames in args.frames:
+                rec, base, busy = measure(frames, size, args.resolution, args.repeats, compression)
+                share = (rec - base) / rec
+                print(f"{compression:>5} {frames:>6} {size:>8} {rec:10.3f} {base:10.3f} {busy:13.3f} {share:9.1%}")
 
 
 if __name__ == "__main__":

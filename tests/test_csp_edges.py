@@ -15,17 +15,11 @@ from kinehull_plugins.csp.bounding_edges import intersect_intervals
 from kinehull_plugins.studio import analytic as A
 
 
-def _render(scene, cams):
-    """-> images (C, H, W, 3) uint8, masks (C, H, W) bool of the scene at its reference pose."""
-    r = scene.render(cams)
-    return r.images, r.masks
-
-
 @pytest.fixture(scope="module", params=["sphere_scene", "ellipsoid_scene"])
 def scene(request):
     sc = getattr(A, request.param)()
     cams = A.ring_cameras(8)
-    imgs, masks = _render(sc, cams)
+    imgs, masks = sc.views(cams)
     return sc, cams, imgs, masks, bounding_edges(cams, masks)
 
 
@@ -114,7 +108,7 @@ def test_exact_agrees_with_reference(scene):
 def test_distorted_cameras_agree_with_reference():
     sc = A.sphere_scene()
     cams = A.ring_cameras(6, width=160, height=120, distortion=[-0.2, 0.05, 0.001, -0.001, 0.0])
-    imgs, masks = _render(sc, cams)
+    imgs, masks = sc.views(cams)
     e = bounding_edges(cams, masks, step=3, line_step=0.2)
     sub = np.sort(np.random.default_rng(1).choice(e.n_rays, 25, replace=False))
     rr, rs, re_ = bounding_edges_reference(cams, masks, e.samples, sub, lam_step=2e-4, lam_range=(1.5, 3.5))
@@ -132,7 +126,7 @@ def test_distorted_cameras_agree_with_reference():
 def test_non_convex_scene_gives_multi_segment_edges():
     sc = A.two_spheres_scene()
     cams = A.ring_cameras(8)
-    imgs, masks = _render(sc, cams)
+    imgs, masks = sc.views(cams)
     e = bounding_edges(cams, masks)
     _, per_ray = np.unique(e.seg_ray, return_counts=True)
     # Segments of one edge that are far apart: the ray crosses both spheres' cones.
@@ -157,7 +151,7 @@ def test_interval_sweep():
 def test_outside_keeps_lets_cameras_that_miss_the_ray_pass():
     sc = A.sphere_scene()
     cams = A.ring_cameras(6, width=120, height=90)
-    imgs, masks = _render(sc, cams)
+    imgs, masks = sc.views(cams)
     samples = sample_boundaries(masks, 4)
     strict = bounding_edges(cams, masks, samples=samples)
     loose = bounding_edges(cams, masks, samples=samples, outside_keeps=True)

@@ -7,17 +7,11 @@ from kinehull_plugins.csp import CSPArrays, contour_neighbours, extract_csps, ex
 from kinehull_plugins.studio import analytic as A
 
 
-def _render(scene, cams):
-    """-> images (C, H, W, 3) uint8, masks (C, H, W) bool of the scene at its reference pose."""
-    r = scene.render(cams)
-    return r.images, r.masks
-
-
 @pytest.fixture(scope="module", params=["sphere_scene", "ellipsoid_scene"])
 def frame(request):
     sc = getattr(A, request.param)()
     cams = A.ring_cameras(8)
-    imgs, masks = _render(sc, cams)
+    imgs, masks = sc.views(cams)
     return sc, cams, imgs, masks, extract_csps(cams, imgs, masks, step=2)
 
 
@@ -56,7 +50,7 @@ def test_csp_fields_and_neighbours(frame):
 def test_visibility_matches_the_analytic_normal():
     sc = A.sphere_scene()
     cams = A.ring_cameras(8)
-    imgs, masks = _render(sc, cams)
+    imgs, masks = sc.views(cams)
     rng = np.random.default_rng(3)
     n = rng.normal(size=(400, 3))
     n /= np.linalg.norm(n, axis=1, keepdims=True)
@@ -68,7 +62,7 @@ def test_visibility_matches_the_analytic_normal():
     assert vis[cos > 0.5].mean() > 0.97  # clearly front-facing: seen
     # Occlusion by another object: the far sphere of two, seen through the near one.
     sc2 = A.two_spheres_scene()
-    imgs2, masks2 = _render(sc2, cams)
+    imgs2, masks2 = sc2.views(cams)
     far = np.array([[0.3 - 0.22, -0.1, 0.05]])  # left pole of the right sphere, facing the left sphere
     v2 = visibility(cams, masks2, far, np.array([[-0.6, -0.4, -0.3], [0.6, 0.4, 0.4]]))
     left = sc2.primitives[0]
@@ -96,7 +90,7 @@ def test_midpoint_and_voxel_variants(frame):
 def test_bad_input():
     sc = A.sphere_scene()
     cams = A.ring_cameras(4, width=80, height=60)
-    imgs, masks = _render(sc, cams)
+    imgs, masks = sc.views(cams)
     empty = masks.copy()
     empty[2] = False
     with pytest.raises(ValueError, match="camera '02'.*empty"):

@@ -37,3 +37,22 @@ def test_refined_hull_auto_grid():
     occ, grid = refined_hull([f.cameras for f in frames], [list(f.masks) for f in frames], poses, resolution=40)
     assert occ.shape == grid.shape and occ.any()
     assert np.all(grid.bounds[0] < [-0.2, -0.1, 0.3]) and np.all(grid.bounds[1] > [0.3, 0.1, 1.5])
+
+
+def test_allowed_misses_keep_the_shape_under_noisy_silhouettes():
+    """With +-1 px jitter in every view, strict carving over many views erodes the shape; letting a
+    voxel fall outside a few silhouettes keeps it, and then beats the best single frame again."""
+    from aligner_fixtures import frame, key
+
+    _, _, true, _, _, _ = turntable_run(6)
+    noisy = [frame(key(M), f"j{k}", jitter=True, seed=50 + k)[0] for k, M in enumerate(true)]
+    truth = occupancy_from_inside(GRID, SCENE.inside)
+    cams, masks = [f.cameras for f in noisy], [list(f.masks) for f in noisy]
+    single = max(volume_iou(carve(virtual_cameras(c, M), m, GRID), truth) for c, m, M in zip(cams, masks, true))
+    strict, _ = refined_hull(cams, masks, true, grid=GRID)
+    robust, _ = refined_hull(cams, masks, true, grid=GRID, max_misses=3)  # 3 of 48 views
+    tolerant, _ = refined_hull(cams, masks, true, grid=GRID, tolerance_px=1.0)
+    assert volume_iou(robust, truth) > volume_iou(strict, truth) + 0.05  # measured 0.822 vs 0.725
+    assert volume_iou(robust, truth) > single + 0.01  # measured 0.822 vs 0.796
+    assert strict.sum() <= robust.sum() and strict.sum() <= tolerant.sum()
+    assert np.all(robust >= strict) and np.all(tolerant >= strict)

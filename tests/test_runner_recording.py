@@ -279,3 +279,15 @@ def test_capture_with_a_frame_missing_in_one_camera(registry, tmp_path):
     result = run_pipeline(build_pipeline(raw, registry), tmp_path / "r2", registry, log=lambda s: None)
     assert result.output("src", "sequence").frame_names == ["000000", "000002"]
     assert "skipped 1 frame(s)" in review_text(tmp_path / "r2")
+
+
+@pytest.mark.parametrize("compression", ["zstd", "none"])
+def test_every_compression_reads_back_the_same_records(registry, toy_run, tmp_path, compression):
+    pipeline, out, _ = toy_run
+    run_pipeline(pipeline, tmp_path / compression, registry, log=lambda s: None, compression=compression)
+    a, b = read_run(out / "run.mcap"), read_run(tmp_path / compression / "run.mcap")
+    for topic in a.channels:
+        assert a.payloads(topic) == b.payloads(topic), topic
+    size_lz4 = (out / "run.mcap").stat().st_size
+    size = (tmp_path / compression / "run.mcap").stat().st_size
+    assert (size < size_lz4) if compression == "zstd" else (size > size_lz4)

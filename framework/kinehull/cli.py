@@ -66,6 +66,12 @@ def _run_args(p: argparse.ArgumentParser) -> None:
         help="how per-frame work is mapped (default: sequential)",
     )
     p.add_argument("--workers", type=int, default=0, help="process pool size (0: one per core)")
+    p.add_argument(
+        "--compression",
+        choices=["lz4", "zstd", "none"],
+        default="lz4",
+        help="run.mcap chunk compression: lz4 is fast, zstd about 1.9x smaller (default: lz4)",
+    )
 
 
 def cmd_run(args: argparse.Namespace, registry: Registry) -> int:
@@ -78,7 +84,7 @@ def cmd_run(args: argparse.Namespace, registry: Registry) -> int:
 def _execute(pipeline: Pipeline, out: Path, registry: Registry, args: argparse.Namespace) -> int:
     executor = make_executor(args.executor, args.workers)
     try:
-        run_pipeline(pipeline, out, registry, executor)
+        run_pipeline(pipeline, out, registry, executor, compression=args.compression)
     finally:
         executor.close()
     print(f"\nrun written to {out} (review: kinehull review {out}; view: kinehull view {out})")
@@ -93,7 +99,9 @@ def cmd_review(args: argparse.Namespace, registry: Registry) -> int:
 def cmd_replay(args: argparse.Namespace, registry: Registry) -> int:
     executor = make_executor(args.executor, args.workers)
     try:
-        _, warnings = replay(Path(args.run), args.start, Path(args.out), registry, args.overrides, executor)
+        _, warnings = replay(
+            Path(args.run), args.start, Path(args.out), registry, args.overrides, executor, args.compression
+        )
     finally:
         executor.close()
     for w in warnings:

@@ -87,6 +87,7 @@ def replay(
     registry: Registry,
     overrides: Sequence[str] = (),
     executor: Executor | None = None,
+    compression: str = "lz4",
 ) -> tuple[RunResult, list[str]]:
     """Re-run ``start`` and everything downstream of it, loading every other node's outputs from the
     recording of ``run_dir``; ``overrides`` as for ``kinehull run --set``."""
@@ -120,5 +121,7 @@ def replay(
             except KeyError as exc:
                 raise ReviewError(f"cannot replay from {start!r}: upstream {exc.args[0]}") from None
         preloaded[name] = outputs
-    result = run_pipeline(pipeline, out_dir, registry, executor, preloaded=preloaded, replayed_from=str(run_dir))
+    result = run_pipeline(
+        pipeline, out_dir, registry, executor, preloaded=preloaded, replayed_from=str(run_dir), compression=compression
+    )
     return result, warnings

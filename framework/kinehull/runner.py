@@ -92,8 +92,11 @@ def run_pipeline(
     progress: Callable[[str, str, int, int], None] | None = None,
     log: Callable[[str], None] = print,
     replayed_from: str | None = None,
+    compression: str = "lz4",
 ) -> RunResult:
     """Run every node (those in ``preloaded`` are taken as given and only re-recorded).
+
+    compression: the MCAP chunk compression, ``lz4`` (fast), ``zstd`` (smaller) or ``none``.
 
     Raises RunError when a stage fails, KeyboardInterrupt is passed on; both after closing the
     recordings with what finished.
@@ -117,7 +120,7 @@ def run_pipeline(
         "plugins": json.dumps(registry.distributions()),
         "replayed_from": replayed_from or "",
     }
-    recorder = RunRecorder(out_dir, run_meta)
+    recorder = RunRecorder(out_dir, run_meta, compression)
 
     def record_iteration(node: str, iteration: int, outputs: dict[str, Artifact]) -> None:
         recorder.outputs(node, dict(outputs), iteration)

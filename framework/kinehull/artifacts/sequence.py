@@ -146,8 +146,11 @@ class MultiViewSequence(Artifact):
             v = self.frame(k)
             for cam, img, mask in zip(self.rig.cameras, v.images, v.masks):
                 base = f"{path}/cameras/{cam.name}"
-                # JPEG keeps the .rrd small; the MCAP holds the exact pixels.
-                rec.log(f"{base}/image", rr.Image(img, color_model="RGB").compress(jpeg_quality=85))
+                # JPEG keeps the .rrd small (the MCAP holds the exact pixels); OpenCV's encoder runs
+                # without the GIL, so this overlaps the next stage.
+                ok, jpeg = cv2.imencode(".jpg", cv2.cvtColor(img, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, 85])
+                if ok:
+                    rec.log(f"{base}/image", rr.EncodedImage(contents=jpeg.tobytes(), media_type="image/jpeg"))
                 contours, _ = cv2.findContours(mask.astype(np.uint8), cv2.RETR_LIST, cv2.CHAIN_APPROX_SIMPLE)
                 strips = [np.vstack([c[:, 0, :], c[:1, 0, :]]).astype(np.float32) for c in contours if len(c) > 1]
                 rec.log(f"{base}/image/silhouette", rr.LineStrips2D(strips, colors=[255, 64, 64]))

@@ -30,6 +30,10 @@ from mcap.writer import CompressionType, Writer
 from kinehull.artifacts import Artifact, Record, artifact_type, codec
 
 MESSAGE_ENCODING = "kinehull-record"
+#: Chunk compression. LZ4 is the default: on the visual-hull pipeline it keeps recording under 15%
+#: of the run's wall time, where zstd (about 1.9x smaller files) costs about 20%; see
+#: benchmarks/bench_recording.py and docs/architecture.md.
+COMPRESSION = {"lz4": CompressionType.LZ4, "zstd": CompressionType.ZSTD, "none": CompressionType.NONE}
 SCHEMA_ENCODING = "kinehull-artifact"
 
 
@@ -40,9 +44,11 @@ def output_topic(node: str, port: str, iterations: bool = False) -> str:
 class McapRecorder:
     """Writes artifacts and run/node records into ``path``, flushing after every node."""
 
-    def __init__(self, path: Path, run_meta: dict[str, str]) -> None:
+    def __init__(self, path: Path, run_meta: dict[str, str], compression: str = "lz4") -> None:
+        if compression not in COMPRESSION:
+            raise ValueError(f"unknown MCAP compression {compression!r} (known: {', '.join(COMPRESSION)})")
         self._file: BinaryIO = open(path, "wb")  # noqa: SIM115 - closed in close()
-        self._writer = Writer(self._file, compression=CompressionType.ZSTD)
+        self._writer = Writer(self._file, compression=COMPRESSION[compression])
         self._writer.start(profile="kinehull", library="kinehull")
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}

@@ -19,14 +19,20 @@ from kinehull.recording.rerun_log import RerunRecorder
 class RunRecorder:
     """Writes ``run.mcap`` and ``run.rrd`` from a worker thread; ``close`` drains and finishes both."""
 
-    def __init__(self, out_dir: Path, run_meta: dict[str, str]) -> None:
-        self.mcap = McapRecorder(out_dir / "run.mcap", run_meta)
-        self.rrd = RerunRecorder(out_dir / "run.rrd", run_meta["run_id"])
+    mcap: McapRecorder
+    rrd: RerunRecorder
+
+    def __init__(self, out_dir: Path, run_meta: dict[str, str], compression: str = "lz4") -> None:
         self._jobs: queue.Queue[Callable[[], None] | None] = queue.Queue()
         self._error: BaseException | None = None
         self._record_s: dict[str, float] = {}
         self._thread = threading.Thread(target=self._work, name="kinehull-recorder", daemon=True)
         self._thread.start()
+        self._submit(lambda: self._open(out_dir, run_meta, compression))  # opening rerun's stream takes ms
+
+    def _open(self, out_dir: Path, run_meta: dict[str, str], compression: str) -> None:
+        self.mcap = McapRecorder(out_dir / "run.mcap", run_meta, compression)
+        self.rrd = RerunRecorder(out_dir / "run.rrd", run_meta["run_id"])
 
     def _work(self) -> None:
         while (job := self._jobs.get()) is not None:
@@ -68,6 +74,8 @@ class RunRecorder:
         """Drain the queue, finish both files; returns recording seconds per node."""
         self._jobs.put(None)
         self._thread.join()
+        if not hasattr(self, "rrd"):  # opening failed: nothing to finish
+            raise RuntimeError(f"recording failed: {self._error}") from self._error
         self.mcap.close(status if self._error is None else "failed")
         self.rrd.close()
         if self._error is not None:

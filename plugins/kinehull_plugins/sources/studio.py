@@ -27,6 +27,7 @@ class StudioParams(Params):
     start: int = Field(0, ge=0, description="BVH: first source frame")
     source_fps: float | None = Field(None, gt=0, description="BVH: override the file's frame rate")
     light: Literal["lambert", "none"] = Field("lambert", description="Lambertian shading or pure albedo")
+    distortion: float | None = Field(None, description="radial k1 of every camera (None: no distortion)")
     body: BodyParams = Field(default_factory=BodyParams, description="subject size (height m, build, ...)")
     noise: NoiseParams = Field(default_factory=NoiseParams, description="silhouette/image/calibration faults")
 
@@ -44,6 +45,7 @@ class StudioParams(Params):
             fps=self.fps,
             start=self.start,
             source_fps=self.source_fps,
+            rig={} if self.distortion is None else {"distortion": self.distortion},
         )
 
 

@@ -119,6 +119,11 @@ class AnalyticScene:
         views = [self._render_view(cam, _pose(M)) for cam in cameras]
         return FrameRender(*(np.stack(v) for v in zip(*views)))
 
+    def views(self, cameras: Sequence[Camera], M: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """images (C, H, W, 3) uint8 and masks (C, H, W) bool at pose M (``render`` without the rest)."""
+        r = self.render(cameras, M)
+        return r.images, r.masks
+
     def _render_view(self, cam: Camera, M: np.ndarray) -> tuple[np.ndarray, ...]:
         grid = ray_grid(cam)
         H, W = cam.height, cam.width

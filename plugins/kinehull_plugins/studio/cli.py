@@ -13,7 +13,6 @@ from pathlib import Path
 
 from .body import BodyParams
 from .noise import NoiseParams
-from .texture import Light
 
 # (flag, NoiseParams field, type, help)
 _NOISE_FLAGS = (
@@ -69,25 +68,27 @@ def add_studio_commands(subparsers: argparse._SubParsersAction) -> argparse.Argu
 
 
 def spec_from_args(args: argparse.Namespace):
-    """The StudioSpec the parsed arguments describe."""
-    from .capture import StudioSpec
+    """The StudioSpec the parsed arguments describe (validated as the ``studio`` source's parameters,
+    so the command and the pipeline stage render the same capture from the same values)."""
+    from kinehull_plugins.sources.studio import StudioParams
 
-    noise = NoiseParams(**{name: getattr(args, name) for _, name, _, _ in _NOISE_FLAGS})
-    return StudioSpec(
-        motion=args.motion,
-        frames=args.frames,
-        width=args.width,
-        height=args.height,
-        n_cameras=args.cameras,
-        body=BodyParams(height=args.body_height, build=args.build, seed=args.seed),
-        light=None if args.light == "none" else Light(),
-        noise=noise,
-        seed=args.seed,
-        fps=args.fps,
-        start=args.start,
-        source_fps=args.source_fps,
-        rig={} if args.distortion is None else {"distortion": args.distortion},
-    )
+    return StudioParams.model_validate(
+        {
+            "motion": args.motion,
+            "frames": args.frames,
+            "width": args.width,
+            "height": args.height,
+            "cameras": args.cameras,
+            "seed": args.seed,
+            "fps": args.fps,
+            "start": args.start,
+            "source_fps": args.source_fps,
+            "light": args.light,
+            "distortion": args.distortion,
+            "body": BodyParams(height=args.body_height, build=args.build, seed=args.seed),
+            "noise": NoiseParams(**{name: getattr(args, name) for _, name, _, _ in _NOISE_FLAGS}),
+        }
+    ).spec()
 
 
 def run_render(args: argparse.Namespace) -> int:
