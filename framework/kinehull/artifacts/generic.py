@@ -30,8 +30,10 @@ class ArrayBundle(Artifact):
         return cls(meta, {k: v.copy() for k, v in arrays.items()})
 
     def summary(self) -> str:
-        shapes = ", ".join(f"{k} {tuple(v.shape)}" for k, v in self.arrays.items())
-        return f"{self.type_name}: {shapes}" if shapes else self.type_name
+        items = list(self.arrays.items())
+        shapes = ", ".join(f"{k} {tuple(v.shape)}" for k, v in items[:3])
+        more = f", +{len(items) - 3} more" if len(items) > 3 else ""
+        return f"{len(items)} arrays ({shapes}{more})" if items else "no arrays"
 
 
 class GroundTruth(ArrayBundle):
