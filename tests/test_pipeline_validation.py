@@ -130,7 +130,13 @@ def test_overrides(registry, toy_pipeline_file):
     assert p.nodes["hull"].params.resolution == 12 and p.nodes["source"].params.frames == 1
     assert not warnings
     p, warnings = load_pipeline(toy_pipeline_file, registry, ["hull.plugin=voxel-carving"])
-    assert p.nodes["hull"].params.resolution == 24
+    assert p.nodes["hull"].params.resolution == 24 and not warnings
+    p, warnings = load_pipeline(toy_pipeline_file, registry, ["volume.scale=2", "volume.plugin=toy-fail"])
+    assert p.nodes["volume"].stage.name == "toy-fail"
+    assert warnings == [
+        "node 'volume': variant changed to 'toy-fail', which does not take the file parameter(s) scale: "
+        "dropped (set them again with --set)"
+    ]
     with pytest.raises(PipelineError, match="no node 'hul'"):
         load_pipeline(toy_pipeline_file, registry, ["hul.resolution=3"])
     with pytest.raises(PipelineError, match="expected node.param=value"):

@@ -80,12 +80,13 @@ def test_review_shows_metrics_and_replay_swaps_the_aligner(rigid_run, registry, 
     for needle in ("csp/bounding-edge", "aligner/temporal-sfs-lm", "rotation_error_mean_deg", "hull_iou_refined"):
         assert needle in text
     result, warnings = replay(out, "align", tmp_path / "sil", registry, ["align.plugin=silhouette-lm"])
-    assert warnings and "dropped" in warnings[0]
+    assert not warnings  # the silhouette variant takes the same parameters: they carry over
+    assert result.nodes["align"].status == "ok"
     assert result.nodes["csp"].status == "replayed"
     sil = result.output("evaluate", "metrics").scalars
     assert np.isfinite(sil["rotation_error_mean_deg"])
     rec = read_run(tmp_path / "sil" / "run.mcap")
-    assert rec.nodes["align"]["plugin"] == "silhouette-lm"
+    assert rec.nodes["align"]["plugin"] == "silhouette-lm" and rec.nodes["align"]["params"]["max_points"] == 800
     assert read_run(out / "run.mcap").payloads("/csp/points") == rec.payloads("/csp/points")
 
 

@@ -20,7 +20,7 @@ import copy
 import json
 import math
 import tomllib
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from graphlib import CycleError, TopologicalSorter
 from pathlib import Path
@@ -144,10 +144,14 @@ def parse_value(text: str) -> Any:
         return text
 
 
-def apply_overrides(raw: dict[str, Any], overrides: list[str]) -> list[str]:
+def apply_overrides(
+    raw: dict[str, Any], overrides: list[str], accepts: Callable[[str, str], set[str] | None] | None = None
+) -> list[str]:
     """Apply ``node.param=value`` / ``node.plugin=variant`` / ``node.inputs.port=src.port`` in place.
 
-    Returns warnings (e.g. parameters dropped because the variant changed).
+    accepts(kind, plugin): the parameter names a variant takes (None if unknown). When a node's
+    variant changes, its file parameters that the new variant does not take are dropped, with a
+    warning; without ``accepts`` all of them are. Returns the warnings.
     """
     warnings = []
     nodes = raw.setdefault("nodes", {})
@@ -163,12 +167,14 @@ def apply_overrides(raw: dict[str, Any], overrides: list[str]) -> list[str]:
         value = parse_value(text.strip())
         if rest == ["plugin"]:
             if node.get("plugin") != value and node.get("params"):
-                dropped = ", ".join(node["params"])
-                warnings.append(
-                    f"node {node_name!r}: variant changed to {value!r}; its file parameters "
-                    f"({dropped}) were dropped (set them again with --set)"
-                )
-                node["params"] = {}
+                known = accepts(node.get("kind", ""), str(value)) if accepts else None
+                dropped = [k for k in node["params"] if known is None or k not in known]
+                if dropped:
+                    warnings.append(
+                        f"node {node_name!r}: variant changed to {value!r}, which does not take the file "
+                        f"parameter(s) {', '.join(dropped)}: dropped (set them again with --set)"
+                    )
+                node["params"] = {k: v for k, v in node["params"].items() if k not in dropped}
             node["plugin"] = value
         elif rest[0] == "inputs" and len(rest) == 2:
             node.setdefault("inputs", {})[rest[1]] = str(value)
@@ -306,5 +312,5 @@ def load_pipeline(
     warnings = []
     if data_dir is not None:
         replace_source(raw, Path(data_dir))
-    warnings += apply_overrides(raw, list(overrides))
+    warnings += apply_overrides(raw, list(overrides), registry.parameter_names)
     return build_pipeline(raw, registry, str(path)), warnings

@@ -57,6 +57,11 @@ class Registry:
             known = ", ".join(self.names(kind)) or "none"
             raise RegistryError(f"unknown {kind} plugin {name!r} (known {kind} plugins: {known})") from None
 
+    def parameter_names(self, kind: str, name: str) -> set[str] | None:
+        """The parameter names of variant ``kind/name``, or None if it is not registered."""
+        stage = self._stages.get((kind, name))
+        return None if stage is None else set(stage.Params.model_fields)
+
     def names(self, kind: str) -> list[str]:
         return sorted(n for k, n in self._stages if k == kind)
 

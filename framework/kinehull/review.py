@@ -102,7 +102,7 @@ def replay(
     if start not in raw.get("nodes", {}):
         raise PipelineError(f"replay --from {start!r}: no such node (nodes: {', '.join(raw.get('nodes', {}))})")
     raw = copy.deepcopy(raw)
-    warnings = apply_overrides(raw, list(overrides))
+    warnings = apply_overrides(raw, list(overrides), registry.parameter_names)
     pipeline = build_pipeline(raw, registry, f"{run_dir}/pipeline.toml")
     rerun_nodes = set(pipeline.downstream(start))
     preloaded: dict[str, dict[str, Artifact | None]] = {}
