@@ -82,8 +82,11 @@ def test_malformed_par(tmp_path):
     bad.write_text("1\nimg.png " + " ".join(["a"] * 21) + "\n")
     with pytest.raises(ValueError, match="line 2 has a non-numeric"):
         read_par(bad)
-    with pytest.raises(FileNotFoundError, match="expected one"):
+    with pytest.raises(FileNotFoundError, match="nowhere: folder not found"):
         read_middlebury(tmp_path / "nowhere")
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(FileNotFoundError, match="expected one"):
+        read_middlebury(tmp_path / "empty")
     ok = "1\nimg.png 1 0 0 0 1 0 0 0 1 1 0 0 0 1 0 0 0 1 0 0 1\n"
     bad.write_text(ok)
     with pytest.raises(FileNotFoundError, match="img.png: missing or unreadable"):

@@ -116,3 +116,33 @@ def test_too_few_points_to_align_is_an_error_naming_the_frame(registry, tmp_path
     )
     with pytest.raises(RunError, match=r"node 'align'.*frame '?00000[01]'?: only \d+ usable CSPs"):
         run_pipeline(pipeline, tmp_path / "run", registry, log=lambda s: None)
+
+
+def test_a_failed_alignment_is_reported_not_silent(registry, tmp_path):
+    """A quarter turn per frame is beyond the LM fit's reach: the run warns, naming the frames."""
+    pipeline, _ = load_pipeline(PIPELINE, registry, [*SMALL, "source.motion=turntable:90", "source.frames=3"])
+    run_pipeline(pipeline, tmp_path / "run", registry, log=lambda s: None)
+    text = review_text(tmp_path / "run")
+    assert "warning from align: alignment probably failed" in text and "000001" in text
+    assert read_run(tmp_path / "run" / "run.mcap").nodes["align"]["warnings"]
+
+
+def test_evaluation_without_ground_truth_and_with_a_frame_subset(registry, tmp_path):
+    from kinehull_plugins.studio.capture import write_dataset
+
+    write_dataset(
+        StudioCapture(StudioParams.model_validate({"frames": 3, "width": 160, "height": 120}).spec()), tmp_path / "cap"
+    )
+    pipeline, _ = load_pipeline(
+        PIPELINE, registry, ["source.step=2", "align.max_points=600", "hull.resolution=48"], data_dir=tmp_path / "cap"
+    )
+    result = run_pipeline(pipeline, tmp_path / "gt", registry, log=lambda s: None)
+    assert result.output("source", "ground_truth").meta["frames"] == ["000000", "000002"]
+    assert result.output("evaluate", "metrics").arrays["rotation_error_deg"].shape == (2,)
+    import shutil
+
+    shutil.rmtree(tmp_path / "cap" / "ground_truth")
+    result = run_pipeline(pipeline, tmp_path / "nogt", registry, log=lambda s: None)
+    metrics = result.output("evaluate", "metrics").scalars
+    assert set(metrics) == {"alignment_rms_mean", "alignment_rms_max", "hull_volume_l"}
+    assert "no ground truth" in review_text(tmp_path / "nogt")

@@ -291,3 +291,57 @@ def test_every_compression_reads_back_the_same_records(registry, toy_run, tmp_pa
     size_lz4 = (out / "run.mcap").stat().st_size
     size = (tmp_path / compression / "run.mcap").stat().st_size
     assert (size < size_lz4) if compression == "zstd" else (size > size_lz4)
+
+
+def test_a_folder_that_is_not_a_run_is_not_overwritten(registry, toy_pipeline_file, tmp_path):
+    from kinehull.runner import RunDirError
+
+    mine = tmp_path / "project"
+    (mine / "artifacts").mkdir(parents=True)
+    (mine / "artifacts" / "thesis.tex").write_text("precious")
+    pipeline, _ = load_pipeline(toy_pipeline_file, registry)
+    with pytest.raises(RunDirError, match="not a kinehull run directory"):
+        run_pipeline(pipeline, mine, registry, log=lambda s: None)
+    assert (mine / "artifacts" / "thesis.tex").read_text() == "precious"
+    run_pipeline(pipeline, tmp_path / "run", registry, log=lambda s: None)
+    run_pipeline(pipeline, tmp_path / "run", registry, log=lambda s: None)  # an earlier run is replaced
+
+
+def test_replay_reruns_an_overridden_upstream_node(registry, toy_run, tmp_path):
+    _, out, _ = toy_run
+    result, warnings = replay(out, "hull", tmp_path / "r", registry, ["source.frames=1"])
+    assert "re-running it and its dependents too" in warnings[0]
+    assert len(result.output("source", "sequence")) == 1
+    assert read_run(tmp_path / "r" / "run.mcap").nodes["source"]["status"] == "ok"
+
+
+def test_empty_optional_output_into_a_required_input_names_both_ends(registry, tmp_path):
+    from toy_plugins import SphereFrames, sphere_rig
+
+    from kinehull.io.easymocap import write_calibration, write_view
+    from kinehull.pipeline import build_pipeline
+
+    rig = sphere_rig(2)
+    write_calibration(tmp_path / "cap", list(rig.cameras))
+    views = SphereFrames(rig)(0)
+    for c, cam in enumerate(rig.cameras):
+        write_view(tmp_path / "cap", cam.name, "000000", views.images[c], views.masks[c])
+    raw = {
+        "nodes": {
+            "src": {"kind": "source", "plugin": "easymocap", "params": {"path": str(tmp_path / "cap")}},
+            "eval": {"kind": "evaluator", "plugin": "toy-needs-truth", "inputs": {"truth": "src.ground_truth"}},
+        }
+    }
+    with pytest.raises(RunError, match=r"node 'eval'.*input 'truth' is required, but src.ground_truth .* is empty"):
+        run_pipeline(build_pipeline(raw, registry), tmp_path / "run", registry, log=lambda s: None)
+    assert read_run(tmp_path / "run" / "run.mcap").nodes["eval"]["status"] == "failed"
+
+
+def test_a_recording_failure_names_node_and_output(registry, toy_pipeline_file, tmp_path):
+    from kinehull.recording.writer import RecordingError
+
+    pipeline, _ = load_pipeline(toy_pipeline_file, registry, ["volume.plugin=toy-bad-metrics"])
+    with pytest.raises(RecordingError, match="recording output 'metrics' of node 'volume' failed: TypeError"):
+        run_pipeline(pipeline, tmp_path / "run", registry, log=lambda s: None)
+    rec = read_run(tmp_path / "run" / "run.mcap")
+    assert rec.status == "failed" and rec.nodes["hull"]["status"] == "ok"

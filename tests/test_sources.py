@@ -40,3 +40,48 @@ def test_studio_parameters_are_validated(registry):
     raw["nodes"]["s"]["params"] = {"light": "sun"}
     with pytest.raises(PipelineError, match="parameter 'light'"):
         build_pipeline(raw, registry)
+
+
+def test_studio_command_and_stage_render_the_same_capture_for_any_seed():
+    import argparse
+
+    from kinehull_plugins.studio.cli import add_studio_commands, spec_from_args
+
+    parser = argparse.ArgumentParser()
+    add_studio_commands(parser.add_subparsers())
+    args = parser.parse_args(
+        [
+            "studio",
+            "render",
+            "--motion",
+            "exercise:left-shoulder",
+            "--frames",
+            "2",
+            "--width",
+            "96",
+            "--height",
+            "72",
+            "--cameras",
+            "3",
+            "--seed",
+            "4",
+            "--out",
+            "x",
+        ]
+    )
+    from_cli = StudioCapture(spec_from_args(args))
+    params = {"motion": "exercise:left_shoulder", "frames": 2, "width": 96, "height": 72, "cameras": 3, "seed": 4}
+    from_stage = StudioCapture(StudioParams.model_validate(params).spec())
+    for k in range(2):
+        assert all(np.array_equal(a, b) for a, b in zip(from_cli.render_frame(k), from_stage.render_frame(k)))
+
+
+def test_noise_values_are_checked(registry):
+    import pytest
+
+    from kinehull.pipeline import PipelineError
+
+    for bad in ({"image_sigma": -5}, {"drop_rate": 2}):
+        raw = {"nodes": {"s": {"kind": "source", "plugin": "studio", "params": {"noise": bad}}}}
+        with pytest.raises(PipelineError, match="node 's'.*parameter 'noise'"):
+            build_pipeline(raw, registry)

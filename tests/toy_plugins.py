@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 from pydantic import Field
 
-from kinehull.artifacts import CameraRig, FrameViews, Metrics, MultiViewSequence, VoxelHull
+from kinehull.artifacts import CameraRig, FrameViews, GroundTruth, Metrics, MultiViewSequence, VoxelHull
 from kinehull.geometry.camera import Camera, look_at
 from kinehull.hookspec import hookimpl
 from kinehull.stage import Context, Params, Port, Slot, Stage
@@ -140,3 +140,33 @@ class HullFromMetrics(Stage):
 @hookimpl(specname="kinehull_register_stages")
 def register_cycle_helper(register):  # type: ignore[no-untyped-def]
     register(HullFromMetrics)
+
+
+class NeedsTruth(Stage):
+    """Requires ground truth (to test an optional output feeding a required input)."""
+
+    kind = "evaluator"
+    name = "toy-needs-truth"
+    inputs = {"truth": Port(GroundTruth)}
+    outputs = {"metrics": Port(Metrics)}
+
+    def run(self, ctx: Context, truth: GroundTruth) -> dict:
+        return {"metrics": Metrics({"scalars": {"n": float(len(truth.arrays))}})}
+
+
+class BadMetrics(Stage):
+    """Returns metadata that cannot be recorded (an object in the JSON part)."""
+
+    kind = "evaluator"
+    name = "toy-bad-metrics"
+    inputs = {"hull": Port(VoxelHull)}
+    outputs = {"metrics": Port(Metrics)}
+
+    def run(self, ctx: Context, hull: VoxelHull) -> dict:
+        return {"metrics": Metrics({"scalars": {"v": 1.0}, "tags": {"a", "b"}})}
+
+
+@hookimpl(specname="kinehull_register_stages")
+def register_error_helpers(register):  # type: ignore[no-untyped-def]
+    register(NeedsTruth)
+    register(BadMetrics)

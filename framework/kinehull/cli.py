@@ -6,14 +6,16 @@ import argparse
 import subprocess
 import sys
 from pathlib import Path
+from typing import Literal, get_args
 
 from kinehull import __version__
 from kinehull.executor import make_executor
 from kinehull.io.easymocap import CaptureError
 from kinehull.pipeline import Pipeline, PipelineError, load_pipeline
+from kinehull.recording.writer import RecordingError
 from kinehull.registry import Registry, RegistryError, load_registry
 from kinehull.review import ReviewError, replay, review_text
-from kinehull.runner import RunError, run_pipeline
+from kinehull.runner import RunDirError, RunError, run_pipeline
 from kinehull.stage import KINDS
 from kinehull.viewer import has_display, view_command, viewer_env
 
@@ -31,6 +33,13 @@ def _pipeline_path(text: str) -> Path:
     return shipped if shipped.exists() else p
 
 
+def _type_name(annotation: object) -> str:
+    """``int``, ``Literal['a', 'b']``, ``float | None``: readable parameter types."""
+    if getattr(annotation, "__origin__", None) is Literal:
+        return "one of " + ", ".join(repr(a) for a in get_args(annotation))
+    return getattr(annotation, "__name__", None) or str(annotation).replace("typing.", "")
+
+
 def cmd_plugins(args: argparse.Namespace, registry: Registry) -> int:
     for kind, doc in KINDS.items():
         stages = [s for s in registry.stages() if s.kind == kind]
@@ -44,9 +53,8 @@ def cmd_plugins(args: argparse.Namespace, registry: Registry) -> int:
                     opt = " (optional)" if p.optional else ""
                     print(f"      {label} {port}: {p.type.type_name}{opt}  {p.doc}")
             for fname, f in s.Params.model_fields.items():
-                default = "required" if f.is_required() else repr(f.default)
-                ann = getattr(f.annotation, "__name__", str(f.annotation))
-                print(f"      param {fname}: {ann} = {default}  {f.description or ''}")
+                default = "required" if f.is_required() else repr(f.get_default(call_default_factory=True))
+                print(f"      param {fname}: {_type_name(f.annotation)} = {default}  {f.description or ''}")
     return 0
 
 
@@ -194,10 +202,10 @@ def main(argv: list[str] | None = None) -> int:
         if args.func in (cmd_plugins, cmd_run, cmd_review, cmd_replay, cmd_view, cmd_demo):
             return int(args.func(args, registry))
         return int(args.func(args))
-    except (PipelineError, RegistryError, ReviewError, CaptureError) as exc:
+    except (PipelineError, RegistryError, ReviewError, CaptureError, RunDirError) as exc:
         print(f"kinehull: error: {exc}", file=sys.stderr)
         return 2
-    except RunError as exc:
+    except (RunError, RecordingError) as exc:
         print(
             f"kinehull: error: {exc}\n(the recording up to the failure is kept; see kinehull review)", file=sys.stderr
         )

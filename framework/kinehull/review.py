@@ -105,6 +105,15 @@ def replay(
     warnings = apply_overrides(raw, list(overrides), registry.parameter_names)
     pipeline = build_pipeline(raw, registry, f"{run_dir}/pipeline.toml")
     rerun_nodes = set(pipeline.downstream(start))
+    # An override of an upstream node must take effect, not be silently replaced by the recording.
+    for name in dict.fromkeys(item.partition("=")[0].split(".")[0] for item in overrides):
+        if name not in rerun_nodes:
+            extra = pipeline.downstream(name)
+            warnings.append(
+                f"--set on node {name!r} upstream of {start!r}: re-running it and its "
+                f"dependents too ({', '.join(extra)})"
+            )
+            rerun_nodes.update(extra)
     preloaded: dict[str, dict[str, Artifact | None]] = {}
     for name in pipeline.order:
         if name in rerun_nodes:

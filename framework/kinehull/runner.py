@@ -17,7 +17,7 @@ from kinehull.artifacts import Artifact
 from kinehull.executor import Executor, SequentialExecutor
 from kinehull.pipeline import Node, Pipeline
 from kinehull.progress import Progress
-from kinehull.recording.writer import RunRecorder
+from kinehull.recording.writer import RecordingError, RunRecorder
 from kinehull.registry import Registry, package_versions
 from kinehull.stage import Context, Slot, Stage
 
@@ -41,6 +41,7 @@ class NodeResult:
     record_s: float = 0.0
     outputs: dict[str, Artifact | None] = field(default_factory=dict)
     warnings: list[str] = field(default_factory=list)
+    summaries: dict[str, str | None] = field(default_factory=dict)
 
 
 @dataclass
@@ -71,8 +72,18 @@ def _peak_memory_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
 
+class RunDirError(ValueError):
+    """The output folder cannot take a run (it holds other files)."""
+
+
 def prepare_run_dir(out_dir: Path) -> None:
-    """Create ``out_dir``, replacing the files of an earlier run there (and nothing else)."""
+    """Create ``out_dir``, replacing the files of an earlier run there and nothing else.
+
+    A non-empty folder that holds no earlier run (no ``run.mcap``) is refused: its ``artifacts/``
+    could be someone's own files.
+    """
+    if out_dir.is_dir() and any(out_dir.iterdir()) and not (out_dir / "run.mcap").is_file():
+        raise RunDirError(f"{out_dir}: not empty and not a kinehull run directory; choose a new --out")
     out_dir.mkdir(parents=True, exist_ok=True)
     for name in RUN_FILES:
         p = out_dir / name
@@ -151,7 +162,7 @@ def run_pipeline(
                 )
                 result = _run_stage(node, ctx, inputs, executor, recorder)
                 log(f"  done in {result.wall_s:.2f} s (peak {result.peak_mb:.0f} MB)")
-            summaries = {port: None if art is None else art.summary() for port, art in result.outputs.items()}
+            summaries = result.summaries or _summaries(result.outputs)
             recorder.outputs(name, result.outputs)
             recorder.node(name, _node_info(node, result, summaries), _node_markdown(node, result, summaries))
             results[name] = result
@@ -160,7 +171,7 @@ def run_pipeline(
     except KeyboardInterrupt:
         status = "interrupted"
         raise
-    except RunError:
+    except (RunError, RecordingError):
         status = "failed"
         raise
     finally:
@@ -177,11 +188,16 @@ def _run_stage(
     _reset_peak_memory()
     t0 = time.perf_counter()
     try:
+        for port, value in inputs.items():
+            if value is None and not node.stage.inputs[port].optional:
+                src, out = node.inputs[port]
+                raise ValueError(f"input {port!r} is required, but {src}.{out} (an optional output) is empty")
         outputs = stage.run(ctx, **inputs)
         _check_outputs(node, outputs)
         for art in outputs.values():
             if art is not None:
                 art.prepare(executor.map)
+        summaries = _summaries(outputs)
     except BaseException as exc:
         wall = time.perf_counter() - t0
         interrupted = isinstance(exc, KeyboardInterrupt)
@@ -199,7 +215,13 @@ def _run_stage(
         if interrupted:
             raise
         raise RunError(node, exc) from exc
-    return NodeResult("ok", time.perf_counter() - t0, _peak_memory_mb(), outputs=outputs, warnings=ctx.warnings)
+    return NodeResult(
+        "ok", time.perf_counter() - t0, _peak_memory_mb(), outputs=outputs, warnings=ctx.warnings, summaries=summaries
+    )
+
+
+def _summaries(outputs: dict[str, Artifact | None]) -> dict[str, str | None]:
+    return {port: None if art is None else art.summary() for port, art in outputs.items()}
 
 
 def _check_outputs(node: Node, outputs: Any) -> None:

@@ -5,9 +5,7 @@ from __future__ import annotations
 from collections.abc import Iterator, Sequence
 from typing import TYPE_CHECKING, Any, ClassVar
 
-import numpy as np
-
-from kinehull.artifacts.codec import Record
+from kinehull.artifacts.codec import Record, encode
 
 if TYPE_CHECKING:
     import rerun as rr
@@ -54,16 +52,11 @@ class Artifact:
         """
 
     def same_as(self, other: Artifact) -> bool:
-        """Bit-for-bit equality of the encoded records."""
+        """Bit-for-bit equality of the encoded records (NaN equals NaN, -0.0 differs from 0.0)."""
         if type(self) is not type(other):
             return False
         mine, theirs = list(self.to_records()), list(other.to_records())
-        return len(mine) == len(theirs) and all(
-            m[0] == t[0]
-            and m[1].keys() == t[1].keys()
-            and all(m[1][k].dtype == t[1][k].dtype and np.array_equal(m[1][k], t[1][k]) for k in m[1])
-            for m, t in zip(mine, theirs)
-        )
+        return len(mine) == len(theirs) and all(encode(*m) == encode(*t) for m, t in zip(mine, theirs))
 
 
 def artifact_type(name: str) -> type[Artifact]:

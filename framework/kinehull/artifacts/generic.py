@@ -14,6 +14,13 @@ from kinehull.artifacts.base import Artifact
 from kinehull.artifacts.codec import Record
 
 
+def _plain(value: Any) -> Any:
+    """JSON for numpy scalars in ``meta``; arrays belong in ``arrays``, not in JSON."""
+    if isinstance(value, np.generic):
+        return value.item()
+    raise TypeError(f"{type(value).__name__} in artifact metadata: put arrays in 'arrays', keep 'meta' to JSON values")
+
+
 @dataclass(frozen=True, eq=False)
 class ArrayBundle(Artifact):
     """meta: JSON-able description; arrays: named numpy arrays (no object dtype)."""
@@ -22,7 +29,7 @@ class ArrayBundle(Artifact):
     arrays: dict[str, np.ndarray] = field(default_factory=dict)
 
     def to_records(self) -> Iterator[Record]:
-        yield json.loads(json.dumps(self.meta)), dict(self.arrays)
+        yield json.loads(json.dumps(self.meta, default=_plain)), dict(self.arrays)
 
     @classmethod
     def from_records(cls, records: Sequence[Record]) -> ArrayBundle:

@@ -10,6 +10,7 @@ import rerun as rr
 
 from kinehull.artifacts.base import Artifact
 from kinehull.artifacts.codec import Record
+from kinehull.geometry.rigid import rotation_angle_deg
 
 
 @dataclass(frozen=True, eq=False)
@@ -71,7 +72,7 @@ class RigidMotions(Artifact):
         }
 
     def summary(self) -> str:
-        angles = np.degrees(np.arccos(np.clip((np.trace(self.poses[..., :3, :3], axis1=-2, axis2=-1) - 1) / 2, -1, 1)))
+        angles = rotation_angle_deg(self.poses[..., :3, :3])
         return (
             f"{len(self.part_names)} part(s) x {len(self.frame_names)} frames, reference {self.reference_frame}, "
             f"max rotation {angles.max():.1f} deg, max translation "

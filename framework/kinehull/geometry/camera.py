@@ -30,7 +30,9 @@ class Camera:
 
     def __post_init__(self) -> None:
         for attr, shape in (("K", (3, 3)), ("R", (3, 3)), ("T", (3,)), ("dist", (5,))):
-            value = np.asarray(getattr(self, attr), dtype=np.float64)
+            # + 0.0 turns -0.0 into 0.0: text formats (OpenCV YAML) drop the sign of zero, and a
+            # camera must round-trip through them bit for bit.
+            value = np.asarray(getattr(self, attr), dtype=np.float64) + 0.0
             if attr == "dist" and value.size < 5:
                 value = np.concatenate([value.ravel(), np.zeros(5 - value.size)])
             value = value.reshape(shape) if value.size == np.prod(shape) else value
@@ -81,7 +83,9 @@ class Camera:
         """pixels: (N, 2) -> (N, 3) unit ray directions in world coordinates (undistorted)."""
         pixels = np.asarray(pixels, dtype=np.float64).reshape(-1, 2)
         if self.has_distortion:
-            norm = cv2.undistortPoints(pixels[:, None, :], self.K, self.dist).reshape(-1, 2)
+            norm = undistort(
+                cv2.undistortPoints(pixels[:, None, :], self.K, self.dist).reshape(-1, 2), pixels, self.K, self.dist
+            )
         else:
             norm = (pixels - self.K[:2, 2]) @ np.linalg.inv(self.K[:2, :2]).T
         d_cam = np.hstack([norm, np.ones((len(norm), 1))])
@@ -116,6 +120,17 @@ def distort(xy: np.ndarray, dist: np.ndarray) -> np.ndarray:
     xd = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
     yd = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
     return np.stack([xd, yd], axis=1)
+
+
+def undistort(guess: np.ndarray, pixels: np.ndarray, K: np.ndarray, dist: np.ndarray, steps: int = 3) -> np.ndarray:
+    """Newton refinement of normalised undistorted coords (N, 2) so that ``distort`` maps them onto
+    ``pixels`` (N, 2): OpenCV's fixed 5 iterations leave ~0.07 px at k1 = -0.3."""
+    target = (pixels - K[:2, 2]) @ np.linalg.inv(K[:2, :2]).T
+    x, eps = guess.copy(), 1e-7
+    for _ in range(steps):
+        J = np.stack([(distort(x + e, dist) - distort(x - e, dist)) / (2 * eps) for e in np.eye(2) * eps], axis=2)
+        x -= np.linalg.solve(J, (distort(x, dist) - target)[:, :, None])[:, :, 0]
+    return x
 
 
 def look_at(center: np.ndarray, target: np.ndarray, up: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:

@@ -36,9 +36,14 @@ def invert(M: np.ndarray) -> np.ndarray:
 
 
 def rotation_angle_deg(R: np.ndarray) -> np.ndarray:
-    """R: (..., 3, 3) -> (...,) rotation angle in degrees."""
-    tr = np.trace(R, axis1=-2, axis2=-1)
-    return np.degrees(np.arccos(np.clip((tr - 1) / 2, -1.0, 1.0)))
+    """R: (..., 3, 3) -> (...,) rotation angle in degrees.
+
+    atan2 of the sine (from the skew part) and cosine (from the trace): accurate near 0 and 180
+    degrees, where arccos of the trace alone loses digits.
+    """
+    cos = (np.trace(R, axis1=-2, axis2=-1) - 1) / 2
+    w = np.stack([R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]], axis=-1)
+    return np.degrees(np.arctan2(np.linalg.norm(w, axis=-1) / 2, cos))
 
 
 def motion_error(M_est: np.ndarray, M_true: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

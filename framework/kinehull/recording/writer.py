@@ -16,6 +16,10 @@ from kinehull.recording.mcap_store import McapRecorder
 from kinehull.recording.rerun_log import RerunRecorder
 
 
+class RecordingError(RuntimeError):
+    """Writing the recording failed; names the node and output."""
+
+
 class RunRecorder:
     """Writes ``run.mcap`` and ``run.rrd`` from a worker thread; ``close`` drains and finishes both."""
 
@@ -44,7 +48,7 @@ class RunRecorder:
 
     def _submit(self, job: Callable[[], None]) -> None:
         if self._error is not None:
-            raise RuntimeError(f"recording failed: {self._error}") from self._error
+            raise RecordingError(str(self._error)) from self._error
         self._jobs.put(job)
 
     def outputs(self, node: str, outputs: dict[str, Artifact | None], iteration: int | None = None) -> None:
@@ -53,9 +57,15 @@ class RunRecorder:
         def job() -> None:
             t0 = time.perf_counter()
             for port, art in outputs.items():
-                if art is not None:
+                if art is None:
+                    continue
+                try:
                     self.mcap.write_artifact(node, port, art, iteration)
                     self.rrd.write_artifact(node, port, art, iteration)
+                except Exception as exc:
+                    raise RecordingError(
+                        f"recording output {port!r} of node {node!r} failed: {type(exc).__name__}: {exc}"
+                    ) from exc
             self._record_s[node] = self._record_s.get(node, 0.0) + time.perf_counter() - t0
 
         self._submit(job)
@@ -75,9 +85,9 @@ class RunRecorder:
         self._jobs.put(None)
         self._thread.join()
         if not hasattr(self, "rrd"):  # opening failed: nothing to finish
-            raise RuntimeError(f"recording failed: {self._error}") from self._error
+            raise RecordingError(f"opening the recordings failed: {self._error}") from self._error
         self.mcap.close(status if self._error is None else "failed")
         self.rrd.close()
         if self._error is not None:
-            raise RuntimeError(f"recording failed: {self._error}") from self._error
+            raise RecordingError(str(self._error)) from self._error
         return dict(self._record_s)

@@ -439,3 +439,19 @@ def skew(v: np.ndarray) -> np.ndarray:
 def rotation(w: np.ndarray) -> np.ndarray:
     """(3,) rotation vector -> (3, 3)."""
     return Rotation.from_rotvec(w).as_matrix()
+
+
+def silhouette_agreement(csps: CSPSet, frame: FrameImages, M: np.ndarray, tolerance_px: float = 1.5) -> float:
+    """Share of (CSP, camera) pairs whose point, moved by M (4, 4), projects within ``tolerance_px``
+    of the frame's silhouette (off-image counts as outside). Near 1 for a right motion: every surface
+    point lies inside every silhouette, seen or not."""
+    points = moved(M, csps.positions)
+    inside = []
+    for j, cam in enumerate(frame.cameras):
+        uv = np.rint(cam.project(points))
+        ok = cam.in_image(uv)
+        idx = uv[ok].astype(np.intp)
+        hit = np.zeros(len(points), dtype=bool)
+        hit[ok] = frame.table[j, idx[:, 1], idx[:, 0], 0] <= tolerance_px
+        inside.append(hit)
+    return float(np.mean(inside)) if len(points) else 0.0

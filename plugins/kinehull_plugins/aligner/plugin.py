@@ -9,7 +9,14 @@ from pydantic import Field
 
 from kinehull.artifacts import MultiViewSequence, RigidMotions, SurfacePoints
 from kinehull.stage import Context, Params, Port, Stage, StageError
-from kinehull_plugins.aligner.error import DEFAULT_ALPHA, DEFAULT_TAU, MIN_CSPS, CSPSet, FrameImages
+from kinehull_plugins.aligner.error import (
+    DEFAULT_ALPHA,
+    DEFAULT_TAU,
+    MIN_CSPS,
+    CSPSet,
+    FrameImages,
+    silhouette_agreement,
+)
 from kinehull_plugins.aligner.sequence import align_sequence
 
 
@@ -27,6 +34,9 @@ class TemporalSfsParams(Params):
     jacobian: Literal["analytic", "numeric"] = Field("analytic", description="Jacobian of the residuals")
     max_points: int = Field(1500, ge=0, description="random subset of CSPs per frame (0: all)")
     min_points: int = Field(MIN_CSPS, ge=3, description="fewer usable CSPs in a frame is an error")
+    min_agreement: float = Field(
+        0.95, ge=0, le=1, description="warn when fewer reference CSPs than this land in a frame's silhouettes"
+    )
 
 
 class TemporalSfsLm(Stage):
@@ -80,6 +90,13 @@ class TemporalSfsLm(Stage):
         residuals[0, p.reference] = 0.0
         for t, info in _final_infos(F, p.reference, p.strategy, infos):
             residuals[0, t] = info.rms
+        # LM reports success at any local minimum: check the result against the silhouettes, which
+        # every surface point of the object must project into.
+        ref = csps[p.reference]
+        agreement = [silhouette_agreement(ref, frames[t], poses[t]) for t in range(F)]
+        bad = [f"{sequence.frame_names[t]} ({a:.0%})" for t, a in enumerate(agreement) if a < p.min_agreement]
+        if bad:
+            ctx.warn(f"alignment probably failed (reference CSPs inside the silhouettes) in frame(s): {', '.join(bad)}")
         motions = RigidMotions(poses[None], ("object",), tuple(sequence.frame_names), p.reference, residuals)
         return {"motions": motions}
 

@@ -42,7 +42,7 @@ class RigidSfsEvaluator(Stage):
     Params = RigidEvalParams
     inputs = {
         "motions": Port(RigidMotions),
-        "ground_truth": Port(GroundTruth),
+        "ground_truth": Port(GroundTruth, "without it only residuals and the hull volume are reported", optional=True),
         "hull": Port(VoxelHull, "refined hull in the reference pose", optional=True),
         "sequence": Port(MultiViewSequence, "for the single-frame hulls", optional=True),
     }
@@ -52,11 +52,21 @@ class RigidSfsEvaluator(Stage):
         self,
         ctx: Context,
         motions: RigidMotions,
-        ground_truth: GroundTruth,
+        ground_truth: GroundTruth | None = None,
         hull: VoxelHull | None = None,
         sequence: MultiViewSequence | None = None,
     ) -> dict:
         p: RigidEvalParams = self.params  # type: ignore[assignment]
+        if ground_truth is None:
+            ctx.warn("no ground truth (a capture without ground_truth/): only alignment residuals and hull volume")
+            residuals = motions.residuals[p.motion_part]
+            scalars = {
+                "alignment_rms_mean": float(np.nanmean(residuals)),
+                "alignment_rms_max": float(np.nanmax(residuals)),
+            }
+            if hull is not None:
+                scalars["hull_volume_l"] = hull.volume * 1000
+            return {"metrics": Metrics({"scalars": scalars}, {"alignment_rms": residuals})}
         gt = ground_truth
         F = len(motions.frame_names)
         if gt.arrays["part_poses"].shape[0] != F:

@@ -42,6 +42,20 @@ def read_ground_truth(root: Path) -> GroundTruth | None:
     return GroundTruth(meta, arrays)
 
 
+def select_frames(gt: GroundTruth, frames: list[str], where: Path) -> GroundTruth:
+    """The ground truth of the given frames only (its per-frame arrays sliced by frame name)."""
+    names = gt.meta.get("frames")
+    if names is None:
+        return gt
+    missing = [f for f in frames if f not in names]
+    if missing:
+        raise easymocap.CaptureError(f"{where}: ground truth lacks frame(s) {', '.join(missing[:5])}")
+    index = np.array([names.index(f) for f in frames], dtype=np.intp)
+    per_frame = set(gt.meta.get("per_frame_arrays", []))
+    arrays = {k: v[index] if k in per_frame else v for k, v in gt.arrays.items()}
+    return GroundTruth({**gt.meta, "frames": list(frames)}, arrays)
+
+
 class EasyMocapParams(Params):
     path: Path = Field(description="capture folder holding intri.yml, extri.yml, images/ and masks/")
     start: int = Field(0, ge=0, description="first frame index (in sorted frame names)")
@@ -81,4 +95,7 @@ class EasyMocapSource(Stage):
         if not frames:
             raise easymocap.CaptureError(f"{root}: no frames in the range start={p.start} stop={p.stop}")
         loader = DiskFrames(root, rig, tuple(frames))
-        return {"sequence": MultiViewSequence(rig, frames, loader), "ground_truth": read_ground_truth(root)}
+        gt = read_ground_truth(root)
+        if gt is not None:
+            gt = select_frames(gt, frames, root / "ground_truth")
+        return {"sequence": MultiViewSequence(rig, frames, loader), "ground_truth": gt}

@@ -67,6 +67,8 @@ def read_middlebury(folder: str | Path) -> tuple[list[Camera], np.ndarray, np.nd
     stems. Raises FileNotFoundError / ValueError naming the file.
     """
     folder = Path(folder)
+    if not folder.is_dir():
+        raise FileNotFoundError(f"{folder}: folder not found (relative paths are from the working directory)")
     pars = sorted(folder.glob("*_par.txt"))
     if len(pars) != 1:
         raise FileNotFoundError(f"{folder}: expected one *_par.txt, found {[p.name for p in pars]}")

@@ -9,7 +9,7 @@ import numpy as np
 from pydantic import Field
 
 from kinehull.artifacts import CameraRig, FrameViews, GroundTruth, MultiViewSequence
-from kinehull.stage import Context, Params, Port, Stage
+from kinehull.stage import Context, Params, Port, Stage, StageError
 from kinehull_plugins.studio.body import BodyParams
 from kinehull_plugins.studio.capture import StudioCapture, StudioSpec
 from kinehull_plugins.studio.noise import NoiseParams
@@ -22,7 +22,7 @@ class StudioParams(Params):
     width: int = Field(320, ge=16, le=4096)
     height: int = Field(240, ge=16, le=4096)
     cameras: int = Field(8, ge=2, le=64, description="cameras on the ring")
-    seed: int = Field(0, description="drives the motion's randomness and the noise")
+    seed: int = Field(0, description="drives the motion's randomness and the noise (body.seed: the subject)")
     fps: float | None = Field(None, gt=0, description="BVH: output frame rate (None: the file's)")
     start: int = Field(0, ge=0, description="BVH: first source frame")
     source_fps: float | None = Field(None, gt=0, description="BVH: override the file's frame rate")
@@ -83,6 +83,11 @@ class StudioSource(Stage):
 
     def run(self, ctx: Context) -> dict:
         p: StudioParams = self.params  # type: ignore[assignment]
+        if p.noise.drop_rate > 0:
+            raise StageError(
+                "noise.drop_rate only applies to captures written to disk (a sequence has every view of every "
+                "frame): use `kinehull studio render ... --drop-rate R` and run with --data"
+            )
         loader = StudioFrames(p.spec())
         capture = loader.capture
         rig = CameraRig(tuple(capture.cameras))

@@ -31,6 +31,8 @@ from .rig import ring_rig
 from .texture import Light
 
 FORMAT_VERSION = 1
+#: Ground-truth arrays indexed by frame first (a reader selecting frames slices these).
+PER_FRAME_ARRAYS = ("part_poses", "joint_params", "joint_centres", "hinge_axes", "dropped")
 LABEL_BACKGROUND = 255
 
 
@@ -163,6 +165,7 @@ class StudioCapture:
             "fps": self.fps,
             "motion": self.motion_info,
             "frames": self.frame_names,
+            "per_frame_arrays": list(PER_FRAME_ARRAYS),
             "cameras": [c.name for c in self.cameras],
             "part_names": list(PART_NAMES),
             "joint_names": list(JOINT_NAMES),

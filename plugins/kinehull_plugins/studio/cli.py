@@ -38,7 +38,8 @@ def _configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--width", type=int, default=320)
     p.add_argument("--height", type=int, default=240)
     p.add_argument("--cameras", type=int, default=8, help="cameras on the ring")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0, help="motion and noise randomness")
+    p.add_argument("--body-seed", type=int, default=0, help="subject proportions and texture")
     p.add_argument("--fps", type=float, default=None, help="BVH: output frame rate (default the file's)")
     p.add_argument("--start", type=int, default=0, help="BVH: first source frame")
     p.add_argument("--source-fps", type=float, default=None, help="BVH: override the file's frame rate")
@@ -85,7 +86,7 @@ def spec_from_args(args: argparse.Namespace):
             "source_fps": args.source_fps,
             "light": args.light,
             "distortion": args.distortion,
-            "body": BodyParams(height=args.body_height, build=args.build, seed=args.seed),
+            "body": BodyParams(height=args.body_height, build=args.build, seed=args.body_seed),
             "noise": NoiseParams(**{name: getattr(args, name) for _, name, _, _ in _NOISE_FLAGS}),
         }
     ).spec()

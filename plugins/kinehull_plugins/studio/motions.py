@@ -92,6 +92,7 @@ def exercise(
     abduction and twist (all DOF excited, within ``RANGES_DEG``); hinges sweep their flexion range.
     The first frame is close to, not exactly at, the rest pose. Returns (frames, 22).
     """
+    joint = joint.replace("-", "_")  # the CLI spelling exercise:left-shoulder
     if joint not in JOINT_NAMES:
         raise ValueError(f"unknown joint {joint!r}; expected one of {', '.join(JOINT_NAMES)}")
     subject = subject or ArticulatedHuman()

@@ -44,6 +44,13 @@ class NoiseParams:
     calib_focal_rel: float = 0.0
     drop_rate: float = 0.0
 
+    def __post_init__(self) -> None:
+        for name in self.__dataclass_fields__:
+            if getattr(self, name) < 0:
+                raise ValueError(f"noise {name} = {getattr(self, name)} must not be negative")
+        if self.drop_rate > 1:
+            raise ValueError(f"noise drop_rate = {self.drop_rate} is a probability (0..1)")
+
     def to_dict(self) -> dict:
         return {k: getattr(self, k) for k in self.__dataclass_fields__}
 
