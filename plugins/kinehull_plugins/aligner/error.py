@@ -40,9 +40,10 @@ from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from kinehull.geometry.camera import Camera
+from kinehull.geometry.rigid import apply
+from kinehull_plugins.hull.carving import sample_masks
 
 DEFAULT_ALPHA = 100.0  # 1 pixel of silhouette distance weighs as 10 colour units (of 0..255)
 DEFAULT_TAU = 1.5  # pixels: width of the band inside the contour over which colour fades in
@@ -367,11 +368,6 @@ def transfer_visibility(csps: CSPSet, source: Sequence[Camera], target: Sequence
 
 
 # ----------------------------------------------------------------------------------- Eq. 3-4
-def moved(M: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """M: (4, 4), points (N, 3) -> (N, 3) ``R X + t``."""
-    return points @ M[:3, :3].T + M[:3, 3]
-
-
 def pair_weights(
     csps: CSPSet, source: FrameImages, target: FrameImages, M: np.ndarray, options: ErrorOptions, visibility: str
 ) -> np.ndarray:
@@ -385,7 +381,7 @@ def pair_weights(
         vis = transfer_visibility(csps, source.cameras, target.cameras, M)
     else:
         raise ValueError(f"visibility must be 'transfer' or 'source', not {visibility!r}")
-    return color_weights(moved(M, csps.positions), vis, target, options.tau)
+    return color_weights(apply(M, csps.positions), vis, target, options.tau)
 
 
 def two_way_residuals(
@@ -406,8 +402,8 @@ def two_way_residuals(
     Minv = np.linalg.inv(M)
     w1 = pair_weights(csps1, frame1, frame2, W, options, visibility)
     w2 = pair_weights(csps2, frame2, frame1, np.linalg.inv(W), options, visibility)
-    r1, _ = residuals(moved(M, csps1.positions), csps1.colors, w1, frame2, options)
-    r2, _ = residuals(moved(Minv, csps2.positions), csps2.colors, w2, frame1, options)
+    r1, _ = residuals(apply(M, csps1.positions), csps1.colors, w1, frame2, options)
+    r2, _ = residuals(apply(Minv, csps2.positions), csps2.colors, w2, frame1, options)
     return np.concatenate([r1, r2])
 
 
@@ -436,22 +432,15 @@ def skew(v: np.ndarray) -> np.ndarray:
     return S
 
 
-def rotation(w: np.ndarray) -> np.ndarray:
-    """(3,) rotation vector -> (3, 3)."""
-    return Rotation.from_rotvec(w).as_matrix()
-
-
 def silhouette_agreement(csps: CSPSet, frame: FrameImages, M: np.ndarray, tolerance_px: float = 1.5) -> float:
     """Share of (CSP, camera) pairs whose point, moved by M (4, 4), projects within ``tolerance_px``
     of the frame's silhouette (off-image counts as outside). Near 1 for a right motion: every surface
     point lies inside every silhouette, seen or not."""
-    points = moved(M, csps.positions)
-    inside = []
-    for j, cam in enumerate(frame.cameras):
-        uv = np.rint(cam.project(points))
-        ok = cam.in_image(uv)
-        idx = uv[ok].astype(np.intp)
-        hit = np.zeros(len(points), dtype=bool)
-        hit[ok] = frame.table[j, idx[:, 1], idx[:, 0], 0] <= tolerance_px
-        inside.append(hit)
-    return float(np.mean(inside)) if len(points) else 0.0
+    if len(csps) == 0:
+        return 0.0
+    points = apply(M, csps.positions)
+    inside = [
+        sample_masks(cam, frame.masks[j], points, distance=frame.table[j, ..., 0], tolerance_px=tolerance_px)
+        for j, cam in enumerate(frame.cameras)
+    ]
+    return float(np.mean(inside))

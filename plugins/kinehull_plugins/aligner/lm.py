@@ -17,6 +17,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.optimize import least_squares
+from scipy.spatial.transform import Rotation
+
+from kinehull.geometry.rigid import apply
 
 from .error import (
     MIN_CSPS,
@@ -24,10 +27,8 @@ from .error import (
     ErrorOptions,
     FrameImages,
     as_csps,
-    moved,
     pair_weights,
     residuals,
-    rotation,
     rotvec_jacobian,
     skew,
 )
@@ -67,7 +68,7 @@ class _Problem:
         self.M0 = M0
         self.R0T = M0[:3, :3].T
         self.t0 = M0[:3, 3]
-        self.Y0 = moved(M0, c1.positions)  # t1 CSPs in t2 coordinates under M0
+        self.Y0 = apply(M0, c1.positions)  # t1 CSPs in t2 coordinates under M0
         self.c = np.concatenate([self.Y0, c2.positions]).mean(axis=0)
         self.rho = float(np.sqrt(((np.concatenate([self.Y0, c2.positions]) - self.c) ** 2).sum(1).mean())) or 1.0
         # Colour weights are fixed for the whole solve: weights that followed p would make r jump
@@ -77,7 +78,7 @@ class _Problem:
 
     def motion(self, p: np.ndarray) -> np.ndarray:
         """(4, 4) M(p) = Δ(p) M0."""
-        R = rotation(p[:3] / self.rho)
+        R = Rotation.from_rotvec(p[:3] / self.rho).as_matrix()
         D = np.eye(4)
         D[:3, :3] = R
         D[:3, 3] = self.c + p[3:] - R @ self.c
@@ -85,7 +86,7 @@ class _Problem:
 
     def _points(self, p: np.ndarray, jac: bool):
         w = p[:3] / self.rho
-        R = rotation(w)
+        R = Rotation.from_rotvec(w).as_matrix()
         tau = p[3:]
         a = self.Y0 - self.c
         Y = a @ R.T + self.c + tau  # forward: Δ M0 X1

@@ -180,12 +180,9 @@ def _plane_to_lambda(A: np.ndarray, B: np.ndarray, p: np.ndarray) -> np.ndarray:
 def _inside_plane(cam: Camera, mask: np.ndarray, plane: np.ndarray) -> np.ndarray:
     """plane: (N, 2) points of the sampling plane (pixels, or normalised if distorted) -> (N,) bool in mask."""
     pix = distort(plane, cam.dist) @ cam.K[:2, :2].T + cam.K[:2, 2] if cam.has_distortion else plane
-    uv = np.rint(pix)
-    ok = cam.in_image(uv)
-    inside = np.zeros(len(plane), bool)
-    iuv = uv[ok].astype(np.intp)
-    inside[ok] = mask[iuv[:, 1], iuv[:, 0]]
-    return inside
+    with np.errstate(invalid="ignore"):
+        iuv = np.nan_to_num(np.rint(pix), nan=-1.0, posinf=-1.0, neginf=-1.0).astype(np.intp)
+    return _lookup(mask, iuv[:, 0], iuv[:, 1])
 
 
 def _lookup(mask: np.ndarray, ix: np.ndarray, iy: np.ndarray) -> np.ndarray:

@@ -25,6 +25,7 @@ import numpy as np
 
 from kinehull.geometry.camera import Camera
 from kinehull_plugins.csp.bounding_edges import BoundingEdges, bounding_edges, check_inputs
+from kinehull_plugins.hull.carving import inside_silhouettes
 
 
 @dataclass(frozen=True)
@@ -88,24 +89,6 @@ def sample_bilinear(image: np.ndarray, pixels: np.ndarray) -> np.ndarray:
     return top * (1 - fy) + bot * fy
 
 
-def _inside_hull(
-    cameras: Sequence[Camera], masks: Sequence[np.ndarray], points: np.ndarray, outside_keeps: bool
-) -> np.ndarray:
-    """points: (N, 3) -> (N,) bool, inside every silhouette (carving test, early out per camera)."""
-    alive = np.ones(len(points), bool)
-    for cam, mask in zip(cameras, masks):
-        idx = np.flatnonzero(alive)
-        if idx.size == 0:
-            break
-        uv = np.rint(cam.project(points[idx]))
-        ok = cam.in_image(uv)
-        res = np.full(idx.size, outside_keeps)
-        iuv = uv[ok].astype(np.intp)
-        res[ok] = mask[iuv[:, 1], iuv[:, 0]]
-        alive[idx] = res
-    return alive
-
-
 def footprint(cameras: Sequence[Camera], points: np.ndarray) -> np.ndarray:
     """points: (N, 3) -> (N,) largest pixel size in metres over the cameras in front of each point."""
     out = np.zeros(len(points))
@@ -162,7 +145,7 @@ def visibility(
         idx = np.flatnonzero(seen)
         if idx.size:
             tests = points[idx, None, :] + s[idx, :, None] * u[idx, None, :]
-            blocked = _inside_hull(cameras, masks, tests.reshape(-1, 3), outside_keeps).reshape(len(idx), n_tests)
+            blocked = inside_silhouettes(cameras, masks, tests.reshape(-1, 3), outside_keeps).reshape(len(idx), n_tests)
             vis[idx, c] = ~blocked.any(axis=1)
     if source is not None:
         src = np.asarray(source)

@@ -114,16 +114,33 @@ def carve(
     occupied = np.zeros(total, dtype=bool)
     for start in range(0, total, _CHUNK):
         stop = min(total, start + _CHUNK)
-        pts = grid.centres(start, stop)
-        misses = np.zeros(len(pts), dtype=np.int32)
-        for cam, mask, dist in zip(cameras, masks, distances):
-            # Only the voxels still alive are projected: most are carved by the first views.
-            idx = np.flatnonzero(misses <= max_misses)
-            if idx.size == 0:
-                break
-            misses[idx] += ~sample_masks(cam, mask, pts[idx], outside_keeps, radius, dist, tolerance_px)
-        occupied[start:stop] = misses <= max_misses
+        occupied[start:stop] = inside_silhouettes(
+            cameras, masks, grid.centres(start, stop), outside_keeps, radius, distances, tolerance_px, max_misses
+        )
     return occupied.reshape(grid.shape)
+
+
+def inside_silhouettes(
+    cameras: Sequence[Camera],
+    masks: Sequence[np.ndarray],
+    points: np.ndarray,
+    outside_keeps: bool = False,
+    radius: float = 0.0,
+    distances: Sequence[np.ndarray | None] | None = None,
+    tolerance_px: float = 0.0,
+    max_misses: int = 0,
+) -> np.ndarray:
+    """points: (N, 3) -> (N,) bool, inside all silhouettes but at most ``max_misses`` (the visual
+    hull test; other arguments as in ``sample_masks``, ``distances`` one per camera or None)."""
+    misses = np.zeros(len(points), dtype=np.int32)
+    for j, (cam, mask) in enumerate(zip(cameras, masks)):
+        # Only the points still inside are projected: most are carved by the first views.
+        idx = np.flatnonzero(misses <= max_misses)
+        if idx.size == 0:
+            break
+        dist = None if distances is None else distances[j]
+        misses[idx] += ~sample_masks(cam, mask, points[idx], outside_keeps, radius, dist, tolerance_px)
+    return misses <= max_misses
 
 
 def auto_bounds(
