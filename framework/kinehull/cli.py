@@ -78,7 +78,7 @@ def _run_args(p: argparse.ArgumentParser) -> None:
         "--compression",
         choices=["lz4", "zstd", "none"],
         default="lz4",
-        help="run.mcap chunk compression: lz4 is fast, zstd about 1.9x smaller (default: lz4)",
+        help="run.mcap chunk compression: lz4 is faster, zstd about 1.9x smaller (default: lz4)",
     )
 
 

@@ -30,9 +30,8 @@ from mcap.writer import CompressionType, Writer
 from kinehull.artifacts import Artifact, Record, artifact_type, codec
 
 MESSAGE_ENCODING = "kinehull-record"
-#: Chunk compression. LZ4 is the default: on the visual-hull pipeline it keeps recording under 15%
-#: of the run's wall time, where zstd (about 1.9x smaller files) costs about 20%; see
-#: benchmarks/bench_recording.py and docs/architecture.md.
+#: Chunk compression. LZ4 is the default: about half zstd's CPU time per chunk of images (10 vs
+#: 18 ms for 8 frames of 640x480), for files about 1.9x larger; see benchmarks/bench_recording.py.
 COMPRESSION = {"lz4": CompressionType.LZ4, "zstd": CompressionType.ZSTD, "none": CompressionType.NONE}
 SCHEMA_ENCODING = "kinehull-artifact"
 
