@@ -28,18 +28,27 @@ def _pad(n: int) -> int:
 
 def encode(meta: dict[str, Any], arrays: dict[str, np.ndarray]) -> bytes:
     """Record -> bytes. Arrays keep dtype and shape exactly."""
-    entries, blobs, offset = [], [], 0
-    for name, arr in arrays.items():
-        arr = np.asarray(arr)
+    entries, offset = [], 0
+    contiguous = []
+    for name, value in arrays.items():
+        arr = np.asarray(value)
+        arr = arr if arr.flags.c_contiguous else arr.copy()
         if arr.dtype.hasobject:
             raise CodecError(f"array {name!r} has object dtype; only plain numeric arrays are stored")
-        data = np.ascontiguousarray(arr).tobytes()
         entries.append({"name": name, "dtype": arr.dtype.str, "shape": list(arr.shape), "offset": offset})
-        blobs.append(data + b"\0" * _pad(len(data)))
-        offset += len(data) + _pad(len(data))
+        contiguous.append((offset, arr))
+        offset += arr.nbytes + _pad(arr.nbytes)
     header = json.dumps({"meta": meta, "arrays": entries}, separators=(",", ":")).encode()
     header += b" " * _pad(len(header) + 8)
-    return MAGIC + struct.pack("<I", len(header)) + header + b"".join(blobs)
+    # One buffer, each array copied into it once: recording large images is copy-bound.
+    start = 8 + len(header)
+    out = bytearray(start + offset)
+    out[:8] = MAGIC + struct.pack("<I", len(header))
+    out[8:start] = header
+    buf = np.frombuffer(out, dtype=np.uint8)
+    for at, arr in contiguous:
+        buf[start + at : start + at + arr.nbytes] = arr.reshape(-1).view(np.uint8)
+    return bytes(out)
 
 
 def decode(data: bytes | memoryview) -> Record:

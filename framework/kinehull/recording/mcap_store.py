@@ -31,7 +31,7 @@ from kinehull.artifacts import Artifact, Record, artifact_type, codec
 
 MESSAGE_ENCODING = "kinehull-record"
 #: Chunk compression. LZ4 is the default: about half zstd's CPU time per chunk of images (10 vs
-#: 18 ms for 8 frames of 640x480), for files about 1.9x larger; see benchmarks/bench_recording.py.
+#: 18 ms for the 8 images of one 640x480 frame), for files about 1.9x larger; see benchmarks/bench_recording.py.
 COMPRESSION = {"lz4": CompressionType.LZ4, "zstd": CompressionType.ZSTD, "none": CompressionType.NONE}
 SCHEMA_ENCODING = "kinehull-artifact"
 
