@@ -147,7 +147,7 @@ def run_pipeline(
             node = pipeline.nodes[name]
             inputs = {port: results[src].outputs[out] for port, (src, out) in node.inputs.items()}
             if name in preloaded:
-                result = NodeResult("replayed", outputs=preloaded[name])
+                result = NodeResult("replayed", outputs=preloaded[name], summaries=_summaries(preloaded[name]))
                 log(f"{node.label}: loaded from {replayed_from}")
             else:
                 log(f"{node.label}: running")
@@ -162,7 +162,7 @@ def run_pipeline(
                 )
                 result = _run_stage(node, ctx, inputs, executor, recorder)
                 log(f"  done in {result.wall_s:.2f} s (peak {result.peak_mb:.0f} MB)")
-            summaries = result.summaries or _summaries(result.outputs)
+            summaries = result.summaries
             recorder.outputs(name, result.outputs)
             recorder.node(name, _node_info(node, result, summaries), _node_markdown(node, result, summaries))
             results[name] = result

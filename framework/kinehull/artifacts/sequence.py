@@ -97,15 +97,16 @@ class MultiViewSequence(Artifact):
 
     def prepare(self, map_fn: Any) -> None:
         missing = [k for k in range(len(self)) if k not in self._cache]
-        if not missing or sum(self._cache_estimate(len(missing))) > _CACHE_BYTES:
+        if not missing or len(missing) * self._frame_bytes() > _CACHE_BYTES:
             return  # too large to hold: stays lazy
         for k, views in zip(missing, map_fn(self._loader, missing)):
             self._check(k, views)
             with self._lock:
                 self._store(k, views)
 
-    def _cache_estimate(self, n_frames: int) -> tuple[int, ...]:
-        return tuple(n_frames * c.width * c.height * 4 for c in self.rig.cameras)
+    def _frame_bytes(self) -> int:
+        """Bytes one frame takes in the cache (RGB image plus mask per camera)."""
+        return sum(c.width * c.height * 4 for c in self.rig.cameras)
 
     def to_records(self) -> Iterator[Record]:
         yield from (({"part": "rig", **m}, a) for m, a in self.rig.to_records())

@@ -17,7 +17,7 @@ from kinehull_plugins.aligner.error import (
     FrameImages,
     silhouette_agreement,
 )
-from kinehull_plugins.aligner.sequence import align_sequence
+from kinehull_plugins.aligner.sequence import align_sequence, pair_order
 
 
 class TemporalSfsParams(Params):
@@ -88,7 +88,9 @@ class TemporalSfsLm(Stage):
             raise StageError(str(exc)) from None
         residuals = np.full((1, F), np.nan)
         residuals[0, p.reference] = 0.0
-        for t, info in _final_infos(F, p.reference, p.strategy, infos):
+        # Every strategy ends with one alignment per frame in pair order: those set the poses.
+        order = pair_order(F, p.reference)
+        for (_, t), info in zip(order, infos[len(infos) - len(order) :]):
             residuals[0, t] = info.rms
         # LM reports success at any local minimum: check the result against the silhouettes, which
         # every surface point of the object must project into.
@@ -99,13 +101,6 @@ class TemporalSfsLm(Stage):
             ctx.warn(f"alignment probably failed (reference CSPs inside the silhouettes) in frame(s): {', '.join(bad)}")
         motions = RigidMotions(poses[None], ("object",), tuple(sequence.frame_names), p.reference, residuals)
         return {"motions": motions}
-
-
-def _final_infos(F: int, reference: int, strategy: str, infos: list) -> list:
-    """(frame, AlignInfo) of the last alignment that set each frame's pose."""
-    others = [t for t in range(reference + 1, F)] + [t for t in range(reference - 1, -1, -1)]
-    last = infos[-len(others) :] if others else []
-    return list(zip(others, last))
 
 
 class SilhouetteLm(TemporalSfsLm):

@@ -32,7 +32,7 @@ from .lm import AlignInfo, align_pair
 STRATEGIES = ("chain+refine", "chain", "to-reference")
 
 
-def _order(F: int, reference: int) -> list[tuple[int, int]]:
+def pair_order(F: int, reference: int) -> list[tuple[int, int]]:
     """(previous, frame) pairs walking outwards from the reference: forwards, then backwards."""
     return [(t - 1, t) for t in range(reference + 1, F)] + [(t + 1, t) for t in range(reference - 1, -1, -1)]
 
@@ -64,7 +64,7 @@ def align_sequence(
     csps = [as_csps(c) for c in csps_per_frame]
     poses = np.tile(np.eye(4), (F, 1, 1))
     infos: list[AlignInfo] = []
-    order = _order(F, reference)
+    order = pair_order(F, reference)
     total = len(order) * (2 if strategy == "chain+refine" else 1)
     done = 0
 

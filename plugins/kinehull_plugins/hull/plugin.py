@@ -9,11 +9,14 @@ from kinehull.stage import Context, Params, Port, Stage, StageError
 from kinehull_plugins.hull.carving import Grid, auto_bounds, carve
 from kinehull_plugins.hull.refined import refined_hull
 
+#: [[xmin, ymin, zmin], [xmax, ymax, zmax]] in metres.
+Box = tuple[tuple[float, float, float], tuple[float, float, float]]
+
 
 class VoxelCarvingParams(Params):
     resolution: int = Field(64, ge=4, le=1024, description="voxels along the longest side of the bounding box")
     frame: int = Field(0, ge=0, description="frame index to carve")
-    bounds: tuple[tuple[float, float, float], tuple[float, float, float]] | None = Field(
+    bounds: Box | None = Field(
         None, description="[[xmin, ymin, zmin], [xmax, ymax, zmax]] in metres (None: found by a coarse carve)"
     )
     outside_keeps: bool = Field(False, description="a voxel projecting outside an image is kept by that camera")
@@ -51,7 +54,7 @@ class VoxelCarving(Stage):
 class RefinedHullParams(Params):
     resolution: int = Field(96, ge=4, le=1024, description="voxels along the longest side of the bounding box")
     part: int = Field(0, ge=0, description="row of the motions to use")
-    bounds: tuple[tuple[float, float, float], tuple[float, float, float]] | None = Field(
+    bounds: Box | None = Field(
         None, description="box in the reference pose, metres (None: the reference frame's hull box)"
     )
     outside_keeps: bool = Field(False, description="a voxel projecting outside an image is kept by that camera")
