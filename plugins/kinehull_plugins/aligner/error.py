@@ -43,7 +43,7 @@ import numpy as np
 
 from kinehull.geometry.camera import Camera
 from kinehull.geometry.rigid import apply
-from kinehull_plugins.hull.carving import sample_masks
+from kinehull_plugins.hull.carving import sample_masks, silhouette_distance
 
 DEFAULT_ALPHA = 100.0  # 1 pixel of silhouette distance weighs as 10 colour units (of 0..255)
 DEFAULT_TAU = 1.5  # pixels: width of the band inside the contour over which colour fades in
@@ -138,9 +138,9 @@ class FrameImages:
                 )
         table = np.empty((C, H, W, 5), dtype=np.float32)
         for j in range(C):
-            for k, m in enumerate((~masks[j], masks[j])):
-                d = cv2.distanceTransform(m.astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
-                table[j, ..., k] = np.maximum(d - 0.5, 0.0)
+            # D: distance to the silhouette; D_in: distance to the background (silhouette of ~mask).
+            for k, m in enumerate((masks[j], ~masks[j])):
+                table[j, ..., k] = np.maximum(silhouette_distance(m) - 0.5, 0.0)
         table[..., 2:] = images
         object.__setattr__(self, "cameras", cams)
         object.__setattr__(self, "images", images)
