@@ -1,6 +1,7 @@
 """Recording overhead on the visual-hull pipeline: wall time of a recorded run against the same
 run with the recorders replaced by a no-op (the baseline, measured in the same process), as a share
-of the recorded run's wall time. Also prints the recorder thread's own busy time.
+of the recorded run's wall time. Also prints the recorder thread's own busy time, and a second
+baseline without the run's thread caps (kinehull.threads), to show the caps cost nothing.
 
     .venv/bin/python benchmarks/bench_recording.py [--frames 1 4] [--sizes 320x240 640x480]
 """
@@ -8,6 +9,8 @@ of the recorded run's wall time. Also prints the recorder thread's own busy time
 from __future__ import annotations
 
 import argparse
+import contextlib
+import statistics
 import tempfile
 import time
 from pathlib import Path
@@ -35,33 +38,39 @@ class NullRecorder:
         return {}
 
 
-def timed_run(pipeline, registry, record: bool, compression: str = "lz4") -> tuple[float, float]:  # type: ignore[no-untyped-def]
-    """(wall s, recorder busy s) of one run."""
-    real = runner.RunRecorder
+def timed_run(  # type: ignore[no-untyped-def]
+    pipeline, registry, record: bool, compression: str = "lz4", caps: bool = True
+) -> tuple[float, float]:
+    """(wall s, recorder busy s) of one run; ``caps=False`` runs without the thread caps."""
+    real, limits = runner.RunRecorder, runner.run_limits
     runner.RunRecorder = real if record else NullRecorder  # type: ignore[misc]
+    runner.run_limits = limits if caps else contextlib.nullcontext  # type: ignore[assignment]
     try:
         with tempfile.TemporaryDirectory() as tmp:
             t0 = time.perf_counter()
             result = run_pipeline(pipeline, Path(tmp) / "run", registry, log=lambda s: None, compression=compression)
             return time.perf_counter() - t0, sum(n.record_s for n in result.nodes.values())
     finally:
-        runner.RunRecorder = real  # type: ignore[misc]
+        runner.RunRecorder, runner.run_limits = real, limits  # type: ignore[misc]
 
 
-def measure(frames: int, size: str, resolution: int, repeats: int, compression: str) -> tuple[float, float, float]:
-    """Best-of-``repeats`` (recorded wall s, baseline wall s, recorder busy s), interleaved."""
+def measure(frames: int, size: str, resolution: int, repeats: int, compression: str) -> tuple[float, ...]:
+    """Best-of-``repeats`` (recorded, baseline, uncapped baseline wall s, recorder busy s), then the
+    median over the interleaved repeats of each pair's overhead (robust to the machine drifting)."""
     registry = load_registry()
     w, h = size.split("x")
     overrides = [f"source.frames={frames}", f"source.width={w}", f"source.height={h}", f"hull.resolution={resolution}"]
     pipeline, _ = load_pipeline(PIPELINE, registry, overrides)
     timed_run(pipeline, registry, True)  # warm caches (imports, ray grids) before timing either
-    recorded, baseline, busy = [], [], []
+    recorded, baseline, uncapped, busy = [], [], [], []
     for _ in range(repeats):
         wall, rec = timed_run(pipeline, registry, True, compression)
         recorded.append(wall)
         busy.append(rec)
         baseline.append(timed_run(pipeline, registry, False)[0])
-    return min(recorded), min(baseline), min(busy)
+        uncapped.append(timed_run(pipeline, registry, False, caps=False)[0])
+    paired = statistics.median((r - b) / r for r, b in zip(recorded, baseline))
+    return min(recorded), min(baseline), min(uncapped), min(busy), paired
 
 
 def main() -> None:
@@ -69,17 +78,17 @@ def main() -> None:
     ap.add_argument("--frames", type=int, nargs="+", default=[1, 4])
     ap.add_argument("--sizes", nargs="+", default=["320x240", "640x480"])
     ap.add_argument("--resolution", type=int, default=96)
-    ap.add_argument("--repeats", type=int, default=9)
+    ap.add_argument("--repeats", type=int, default=15)
     ap.add_argument("--compression", nargs="+", default=["lz4", "zstd"])
     args = ap.parse_args()
-    header = ("mcap", "frames", "size", "recorded s", "baseline s", "writer busy s", "overhead")
-    print(" ".join(f"{h:>{w}}" for h, w in zip(header, (5, 6, 8, 10, 10, 13, 9))))
+    header = ("mcap", "frames", "size", "recorded s", "baseline s", "uncapped s", "writer busy s", "overhead", "median")
+    print(" ".join(f"{h:>{w}}" for h, w in zip(header, (5, 6, 8, 10, 10, 10, 13, 9, 7))))
     for compression in args.compression:
         for size in args.sizes:
             for frames in args.frames:
-                rec, base, busy = measure(frames, size, args.resolution, args.repeats, compression)
-                share = (rec - base) / rec
-                print(f"{compression:>5} {frames:>6} {size:>8} {rec:10.3f} {base:10.3f} {busy:13.3f} {share:9.1%}")
+                rec, base, free, busy, paired = measure(frames, size, args.resolution, args.repeats, compression)
+                times = f"{rec:10.3f} {base:10.3f} {free:10.3f} {busy:13.3f}"
+                print(f"{compression:>5} {frames:>6} {size:>8} {times} {(rec - base) / rec:9.1%} {paired:7.1%}")
 
 
 if __name__ == "__main__":

@@ -11,6 +11,7 @@ import rerun.chunk
 from kinehull.io.ply import read_ply_vertices
 from kinehull.pipeline import load_pipeline
 from kinehull.recording.mcap_store import read_run
+from kinehull.recording.rrd_convert import mcap_to_rrd
 from kinehull.review import replay, review_text
 from kinehull.runner import RunError, run_pipeline
 
@@ -21,6 +22,11 @@ def toy_run(registry, toy_pipeline_file, tmp_path):
     out = tmp_path / "run"
     result = run_pipeline(pipeline, out, registry, log=lambda s: None)
     return pipeline, out, result
+
+
+def rrd_summary(path: Path) -> str:
+    """One line per entity (and static/temporal part) of a rerun recording."""
+    return rerun.chunk.RrdReader(str(path)).stream().collect().summary()
 
 
 def test_run_directory_holds_recordings_pipeline_and_artifacts(toy_run):
@@ -48,14 +54,58 @@ def test_mcap_has_one_channel_per_output_and_reads_back_bit_for_bit(toy_run):
     assert "numpy" in rec.run["packages"] and rec.run["pipeline_toml"].startswith("[pipeline]")
 
 
+def test_sequence_recorded_without_one_of_its_views_is_refused(toy_run):
+    _, _, result = toy_run
+    seq = result.output("source", "sequence")
+    records = [r for r in seq.to_records() if (r[0].get("frame"), r[0].get("camera")) != (1, 2)]
+    with pytest.raises(ValueError, match="lacks some views of frame 1"):
+        type(seq).from_records(records)
+
+
 def test_rerun_recording_is_readable_with_an_entity_tree_per_node(toy_run):
     _, out, _ = toy_run
-    store = rerun.chunk.RrdReader(str(out / "run.rrd")).stream().collect()
-    summary = store.summary()
-    for entity in ("/source/sequence/cameras/00", "/source/sequence/cameras/00/image", "/hull/hull", "/volume"):
+    summary = rrd_summary(out / "run.rrd")
+    for entity in ("/source/sequence/cameras/00", "/source/sequence/cameras/00/image", "/hull/hull", "/volume", "/run"):
         assert f"{entity} " in summary, entity
     assert "Pinhole:image_from_camera" in summary and "Boxes3D:centers" in summary
     assert "timelines=['frame'" in summary
+
+
+def test_kinehull_rrd_rebuilds_the_same_rerun_recording_from_the_mcap(toy_run, tmp_path):
+    from kinehull.cli import main
+
+    _, out, _ = toy_run
+    assert main(["rrd", str(out), "--out", str(tmp_path / "again.rrd")]) == 0
+    assert rrd_summary(tmp_path / "again.rrd") == rrd_summary(out / "run.rrd")
+    assert main(["rrd", str(tmp_path)]) == 2  # no run.mcap there
+
+
+@pytest.mark.parametrize(("command", "starts"), [("run", True), ("demo", True), ("review", False)])
+def test_console_script_starts_the_rerun_writer_first_for_recording_commands(monkeypatch, command, starts):
+    import kinehull.cli
+    from kinehull import launch
+    from kinehull.recording import rrd_process
+
+    started = []
+    monkeypatch.setattr(rrd_process, "prestart", lambda: started.append(True))
+    monkeypatch.setattr(kinehull.cli, "main", lambda: 0)
+    monkeypatch.setattr("sys.argv", ["kinehull", command])
+    assert launch.main() == 0 and bool(started) == starts
+
+
+def test_a_dead_rerun_writer_process_fails_the_run_but_not_the_mcap(registry, toy_pipeline_file, tmp_path, monkeypatch):
+    from kinehull.recording import rrd_process
+    from kinehull.recording.writer import RecordingError
+
+    dead = rrd_process.RrdWriter()
+    dead._proc.kill()
+    dead._proc.wait()
+    monkeypatch.setattr(rrd_process, "acquire", lambda: dead)
+    pipeline, _ = load_pipeline(toy_pipeline_file, registry)
+    with pytest.raises(RecordingError, match=r"rerun writer process .* exited.*rebuild run.rrd with: kinehull rrd"):
+        run_pipeline(pipeline, tmp_path / "r", registry, log=lambda s: None)
+    rec = read_run(tmp_path / "r" / "run.mcap")
+    assert rec.status == "ok" and all(n["status"] == "ok" for n in rec.nodes.values())
 
 
 def test_review_prints_every_node_and_metrics(toy_run):
@@ -98,6 +148,8 @@ def test_failing_stage_names_node_and_keeps_the_recording(registry, toy_pipeline
     assert rec.output("hull", "hull").occupancy.any()
     text = review_text(tmp_path / "failed")
     assert "failed" in text and "disk on fire" in text
+    summary = rrd_summary(tmp_path / "failed" / "run.rrd")
+    assert "/hull/hull " in summary and "/volume " in summary  # the failed node's card holds its error
 
 
 def test_killed_run_reads_up_to_the_last_finished_node(toy_run, tmp_path):
@@ -122,6 +174,9 @@ def test_killed_run_reads_up_to_the_last_finished_node(toy_run, tmp_path):
     assert rec.output("hull", "hull").same_as(rec_full.output("hull", "hull"))
     with pytest.raises(KeyError, match="did not run"):
         rec.output("volume", "metrics")
+    mcap_to_rrd(cut, tmp_path / "cut.rrd")
+    summary = rrd_summary(tmp_path / "cut.rrd")
+    assert "/hull/hull " in summary and "/volume " not in summary
 
 
 def test_keyboard_interrupt_closes_the_recording(registry, toy_pipeline_file, tmp_path, monkeypatch):
@@ -137,6 +192,7 @@ def test_keyboard_interrupt_closes_the_recording(registry, toy_pipeline_file, tm
     rec = read_run(tmp_path / "int" / "run.mcap")
     assert rec.status == "interrupted" and not rec.truncated
     assert rec.nodes["volume"]["status"] == "interrupted"
+    assert "/hull/hull " in rrd_summary(tmp_path / "int" / "run.rrd")
 
 
 def test_composite_stage_records_each_iteration(registry, tmp_path):
@@ -163,6 +219,7 @@ def test_composite_stage_records_each_iteration(registry, tmp_path):
     rec = read_run(tmp_path / "em" / "run.mcap")
     its = rec.iterations("em", "metrics")
     assert len(its) == 4 and all(m.scalars == its[0].scalars for m in its)
+    assert "timelines=['iteration'" in rrd_summary(tmp_path / "em" / "run.rrd")
     assert its[0].scalars["volume_l"] == pytest.approx(2 * rec.output("hull", "hull").volume * 1000)
 
 

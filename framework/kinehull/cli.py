@@ -12,6 +12,7 @@ from kinehull import __version__
 from kinehull.executor import make_executor
 from kinehull.io.easymocap import CaptureError
 from kinehull.pipeline import Pipeline, PipelineError, load_pipeline
+from kinehull.recording.rrd_convert import mcap_to_rrd
 from kinehull.recording.writer import RecordingError
 from kinehull.registry import Registry, RegistryError, load_registry
 from kinehull.review import ReviewError, replay, review_text
@@ -118,6 +119,17 @@ def cmd_replay(args: argparse.Namespace, registry: Registry) -> int:
     return 0
 
 
+def cmd_rrd(args: argparse.Namespace, registry: Registry) -> int:
+    run = Path(args.run)
+    mcap = run / "run.mcap"
+    if not mcap.is_file():
+        raise ReviewError(f"{mcap}: no kinehull recording here")
+    out = Path(args.out) if args.out else run / "run.rrd"
+    mcap_to_rrd(mcap, out)
+    print(f"{out} rebuilt from {mcap}")
+    return 0
+
+
 def cmd_view(args: argparse.Namespace, registry: Registry) -> int:
     rrd = Path(args.run) / "run.rrd"
     if not rrd.is_file():
@@ -184,6 +196,11 @@ def build_parser(registry: Registry) -> argparse.ArgumentParser:
     p.add_argument("--print-only", action="store_true", help="print the viewer command instead of running it")
     p.set_defaults(func=cmd_view)
 
+    p = sub.add_parser("rrd", help="rebuild a run's rerun recording from its run.mcap")
+    p.add_argument("run")
+    p.add_argument("--out", help="where to write it (default: RUN/run.rrd)")
+    p.set_defaults(func=cmd_rrd)
+
     p = sub.add_parser("demo", help="the main job on the built-in synthetic capture, start to finish")
     p.add_argument("--out", default="runs/demo")
     _run_args(p)
@@ -199,7 +216,7 @@ def main(argv: list[str] | None = None) -> int:
         args = build_parser(registry).parse_args(argv)
         if getattr(args, "func", None) is None:
             return 2
-        if args.func in (cmd_plugins, cmd_run, cmd_review, cmd_replay, cmd_view, cmd_demo):
+        if args.func in (cmd_plugins, cmd_run, cmd_review, cmd_replay, cmd_rrd, cmd_view, cmd_demo):
             return int(args.func(args, registry))
         return int(args.func(args))
     except (PipelineError, RegistryError, ReviewError, CaptureError, RunDirError) as exc:

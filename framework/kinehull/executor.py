@@ -8,6 +8,8 @@ from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from typing import Any, Protocol
 
+from kinehull.threads import available_cores, single_threaded_worker
+
 
 class Executor(Protocol):
     def map(self, fn: Callable[[Any], Any], items: Sequence[Any]) -> list[Any]:
@@ -28,7 +30,8 @@ class SequentialExecutor:
 
 
 class ProcessExecutor:
-    """A local pool of worker processes (started with 'spawn': the recorders run threads)."""
+    """A local pool of worker processes (started with 'spawn': the recorders run threads), each
+    with one BLAS thread so that the pool does not oversubscribe the cores."""
 
     def __init__(self, workers: int) -> None:
         self.workers = max(1, workers)
@@ -38,7 +41,9 @@ class ProcessExecutor:
         if len(items) <= 1:
             return [fn(x) for x in items]
         if self._pool is None:
-            self._pool = ProcessPoolExecutor(self.workers, mp_context=multiprocessing.get_context("spawn"))
+            self._pool = ProcessPoolExecutor(
+                self.workers, mp_context=multiprocessing.get_context("spawn"), initializer=single_threaded_worker
+            )
         return list(self._pool.map(fn, items))
 
     def close(self) -> None:
@@ -52,5 +57,5 @@ def make_executor(kind: str, workers: int = 0) -> Executor:
     if kind == "sequential":
         return SequentialExecutor()
     if kind == "process":
-        return ProcessExecutor(workers or multiprocessing.cpu_count())
+        return ProcessExecutor(workers or available_cores())
     raise ValueError(f"unknown executor {kind!r} (known: sequential, process)")

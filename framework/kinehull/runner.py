@@ -20,6 +20,7 @@ from kinehull.progress import Progress
 from kinehull.recording.writer import RecordingError, RunRecorder
 from kinehull.registry import Registry, package_versions
 from kinehull.stage import Context, Slot, Stage
+from kinehull.threads import run_limits
 
 RUN_FILES = ("run.mcap", "run.rrd", "pipeline.toml", "artifacts")
 
@@ -142,42 +143,43 @@ def run_pipeline(
 
     results: dict[str, NodeResult] = {}
     status = "ok"
-    try:
-        for name in pipeline.order:
-            node = pipeline.nodes[name]
-            inputs = {port: results[src].outputs[out] for port, (src, out) in node.inputs.items()}
-            if name in preloaded:
-                result = NodeResult("replayed", outputs=preloaded[name], summaries=_summaries(preloaded[name]))
-                log(f"{node.label}: loaded from {replayed_from}")
-            else:
-                log(f"{node.label}: running")
-                ctx = Context(
-                    name,
-                    out_dir / "artifacts",
-                    executor.map,
-                    progress,
-                    record_iteration,
-                    make_stage,
-                    pipeline.info.seed,
-                )
-                result = _run_stage(node, ctx, inputs, executor, recorder)
-                log(f"  done in {result.wall_s:.2f} s (peak {result.peak_mb:.0f} MB)")
-            summaries = result.summaries
-            recorder.outputs(name, result.outputs)
-            recorder.node(name, _node_info(node, result, summaries), _node_markdown(node, result, summaries))
-            results[name] = result
-            for port, text in summaries.items():
-                log(f"  {port}: {text}")
-    except KeyboardInterrupt:
-        status = "interrupted"
-        raise
-    except (RunError, RecordingError):
-        status = "failed"
-        raise
-    finally:
-        for name, seconds in recorder.close(status).items():
-            if name in results:
-                results[name].record_s = seconds
+    with run_limits():  # one core stays free for the recorders
+        try:
+            for name in pipeline.order:
+                node = pipeline.nodes[name]
+                inputs = {port: results[src].outputs[out] for port, (src, out) in node.inputs.items()}
+                if name in preloaded:
+                    result = NodeResult("replayed", outputs=preloaded[name], summaries=_summaries(preloaded[name]))
+                    log(f"{node.label}: loaded from {replayed_from}")
+                else:
+                    log(f"{node.label}: running")
+                    ctx = Context(
+                        name,
+                        out_dir / "artifacts",
+                        executor.map,
+                        progress,
+                        record_iteration,
+                        make_stage,
+                        pipeline.info.seed,
+                    )
+                    result = _run_stage(node, ctx, inputs, executor, recorder)
+                    log(f"  done in {result.wall_s:.2f} s (peak {result.peak_mb:.0f} MB)")
+                summaries = result.summaries
+                recorder.outputs(name, result.outputs)
+                recorder.node(name, _node_info(node, result, summaries))
+                results[name] = result
+                for port, text in summaries.items():
+                    log(f"  {port}: {text}")
+        except KeyboardInterrupt:
+            status = "interrupted"
+            raise
+        except (RunError, RecordingError):
+            status = "failed"
+            raise
+        finally:
+            for name, seconds in recorder.close(status).items():
+                if name in results:
+                    results[name].record_s = seconds
     return RunResult(out_dir, results)
 
 
@@ -250,12 +252,3 @@ def _node_info(node: Node, result: NodeResult, summaries: dict[str, str | None])
         "outputs": summaries,
         "warnings": result.warnings,
     }
-
-
-def _node_markdown(node: Node, result: NodeResult, summaries: dict[str, str | None]) -> str:
-    params = "\n".join(f"- `{k}` = `{v}`" for k, v in node.params.model_dump(mode="json").items())
-    outs = "\n".join(f"- **{p}**: {s}" for p, s in summaries.items())
-    return (
-        f"# {node.name}: {node.stage.key()}\n\nstatus {result.status}, {result.wall_s:.2f} s, "
-        f"peak {result.peak_mb:.0f} MB\n\n## Parameters\n{params or '(none)'}\n\n## Outputs\n{outs}\n"
-    )

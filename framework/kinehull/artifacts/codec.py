@@ -26,8 +26,8 @@ def _pad(n: int) -> int:
     return (-n) % 8
 
 
-def encode(meta: dict[str, Any], arrays: dict[str, np.ndarray]) -> bytes:
-    """Record -> bytes. Arrays keep dtype and shape exactly."""
+def encode(meta: dict[str, Any], arrays: dict[str, np.ndarray]) -> bytearray:
+    """Record -> bytes (a bytearray: no second copy of a frame's images). Arrays keep dtype and shape exactly."""
     entries, offset = [], 0
     contiguous = []
     for name, value in arrays.items():
@@ -48,10 +48,10 @@ def encode(meta: dict[str, Any], arrays: dict[str, np.ndarray]) -> bytes:
     buf = np.frombuffer(out, dtype=np.uint8)
     for at, arr in contiguous:
         buf[start + at : start + at + arr.nbytes] = arr.reshape(-1).view(np.uint8)
-    return bytes(out)
+    return out
 
 
-def decode(data: bytes | memoryview) -> Record:
+def decode(data: bytes | bytearray | memoryview) -> Record:
     """bytes -> record. Arrays are read-only views into ``data``."""
     data = memoryview(data)
     if bytes(data[:4]) != MAGIC:

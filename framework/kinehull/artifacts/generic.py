@@ -65,6 +65,10 @@ class Metrics(ArrayBundle):
         return text + (f" (+{len(items) - 4} more)" if len(items) > 4 else "")
 
     def log_rerun(self, rec: rr.RecordingStream, path: str) -> None:
+        # Scalars at the time already set: over the iteration timeline they plot convergence.
+        for name, value in self.scalars.items():
+            if isinstance(value, int | float):
+                rec.log(f"{path}/{name}", rr.Scalars(float(value)))
         for name, series in self.arrays.items():
             if series.ndim == 1:
                 for k, value in enumerate(series):

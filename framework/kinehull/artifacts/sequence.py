@@ -111,28 +111,30 @@ class MultiViewSequence(Artifact):
     def to_records(self) -> Iterator[Record]:
         yield from (({"part": "rig", **m}, a) for m, a in self.rig.to_records())
         yield {"part": "frames", "names": self.frame_names}, {}
+        # One record per view rather than per frame: the writer then holds the GIL for one image's
+        # copy at a time, not a whole frame's, which keeps the stage it overlaps responsive.
         for k in range(len(self)):
             v = self.frame(k)
-            arrays: dict[str, np.ndarray] = {}
             for c, (img, mask) in enumerate(zip(v.images, v.masks)):
-                arrays[f"image_{c}"] = img
-                arrays[f"mask_{c}"] = np.packbits(mask, axis=None)
-            yield {"part": "frame", "index": k}, arrays
+                yield {"part": "view", "frame": k, "camera": c}, {"image": img, "mask": np.packbits(mask, axis=None)}
 
     @classmethod
     def from_records(cls, records: Sequence[Record]) -> MultiViewSequence:
         rig = CameraRig.from_records([r for r in records if r[0].get("part") == "rig"])
         names = next(m["names"] for m, _ in records if m.get("part") == "frames")
-        frames: dict[int, FrameViews] = {}
+        views: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
         for meta, a in records:
-            if meta.get("part") == "frame":
-                masks = tuple(
-                    np.unpackbits(a[f"mask_{c}"], count=cam.width * cam.height)
-                    .reshape(cam.height, cam.width)
-                    .astype(bool)
-                    for c, cam in enumerate(rig.cameras)
-                )
-                frames[meta["index"]] = FrameViews(tuple(a[f"image_{c}"] for c in range(len(rig))), masks)
+            if meta.get("part") == "view":
+                cam = rig.cameras[meta["camera"]]
+                mask = np.unpackbits(a["mask"], count=cam.width * cam.height).reshape(cam.height, cam.width)
+                views[meta["frame"], meta["camera"]] = (a["image"], mask.astype(bool))
+        frames: dict[int, FrameViews] = {}
+        for k in sorted({k for k, _ in views}):
+            try:
+                per_cam = [views[k, c] for c in range(len(rig))]
+            except KeyError:
+                raise ValueError(f"recording lacks some views of frame {k}") from None
+            frames[k] = FrameViews(tuple(i for i, _ in per_cam), tuple(m for _, m in per_cam))
         if len(frames) != len(names):
             raise ValueError(f"recording holds {len(frames)} of the sequence's {len(names)} frames")
         return cls(rig, names, frames.__getitem__)
@@ -142,19 +144,46 @@ class MultiViewSequence(Artifact):
 
     def log_rerun(self, rec: rr.RecordingStream, path: str) -> None:
         self.rig.log_rerun(rec, f"{path}/cameras")
-        for k in range(len(self)):
-            rec.set_time("frame", sequence=k)
-            v = self.frame(k)
-            for cam, img, mask in zip(self.rig.cameras, v.images, v.masks):
-                base = f"{path}/cameras/{cam.name}"
-                # JPEG keeps the .rrd small (the MCAP holds the exact pixels); OpenCV's encoder runs
-                # without the GIL, so this overlaps the next stage.
-                ok, jpeg = cv2.imencode(".jpg", cv2.cvtColor(img, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, 85])
-                if ok:
-                    rec.log(f"{base}/image", rr.EncodedImage(contents=jpeg.tobytes(), media_type="image/jpeg"))
-                contours, _ = cv2.findContours(mask.astype(np.uint8), cv2.RETR_LIST, cv2.CHAIN_APPROX_SIMPLE)
-                strips = [np.vstack([c[:, 0, :], c[:1, 0, :]]).astype(np.float32) for c in contours if len(c) > 1]
-                rec.log(f"{base}/image/silhouette", rr.LineStrips2D(strips, colors=[255, 64, 64]))
+        bases = [f"{path}/cameras/{cam.name}" for cam in self.rig.cameras]
+        for base in bases:
+            rec.log(f"{base}/image/silhouette", rr.LineStrips2D.from_fields(colors=[255, 64, 64]), static=True)
+        # Frames are read once each (they may be lazy) and sent as columns, a batch of frames per
+        # camera at a time: far fewer log calls than one per image. (Columns carry only the frame
+        # timeline: a sequence recorded per iteration of a composite stage would not get the
+        # iteration one; no stage records a sequence per iteration.)
+        for start in range(0, len(self), _LOG_BATCH):
+            ks = range(start, min(len(self), start + _LOG_BATCH))
+            views = [self.frame(k) for k in ks]
+            times = [rr.TimeColumn("frame", sequence=ks)]
+            for c, base in enumerate(bases):
+                jpegs = [_jpeg(v.images[c]) for v in views]
+                rec.send_columns(
+                    f"{base}/image",
+                    times,
+                    rr.EncodedImage.columns(blob=jpegs, media_type=["image/jpeg"] * len(ks)),
+                )
+                outlines = [_outline(v.masks[c]) for v in views]
+                strips = rr.LineStrips2D.columns(strips=[s for o in outlines for s in o])
+                rec.send_columns(f"{base}/image/silhouette", times, strips.partition([len(o) for o in outlines]))
+
+
+#: Frames per send_columns batch in MultiViewSequence.log_rerun.
+_LOG_BATCH = 32
+
+
+def _jpeg(image: np.ndarray) -> bytes:
+    """(H, W, 3) uint8 RGB -> JPEG bytes. JPEG keeps the .rrd small (the MCAP holds the exact
+    pixels); OpenCV's encoder runs without the GIL, so this overlaps the next stage."""
+    ok, jpeg = cv2.imencode(".jpg", cv2.cvtColor(image, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, 85])
+    if not ok:
+        raise ValueError("OpenCV could not encode an image as JPEG")
+    return jpeg.tobytes()
+
+
+def _outline(mask: np.ndarray) -> list[np.ndarray]:
+    """(H, W) bool -> closed outline strips, each (K, 2) float32 pixel coordinates."""
+    contours, _ = cv2.findContours(mask.astype(np.uint8), cv2.RETR_LIST, cv2.CHAIN_APPROX_SIMPLE)
+    return [np.vstack([c[:, 0, :], c[:1, 0, :]]).astype(np.float32) for c in contours if len(c) > 1]
 
 
 @dataclass(frozen=True)

@@ -20,7 +20,7 @@ import time
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, BinaryIO
+from typing import Any, BinaryIO, cast
 
 from mcap.exceptions import McapError
 from mcap.reader import StreamReader
@@ -82,24 +82,31 @@ class McapRecorder:
         written = 0
         for index, (meta, arrays) in enumerate(artifact.to_records()):
             envelope = {"record": index, "iteration": iteration, "meta": meta}
-            data = codec.encode(envelope, arrays)
+            # mcap only writes the buffer into its chunk, so the bytearray goes in without a copy.
+            data = cast(bytes, codec.encode(envelope, arrays))
             now = time.time_ns()
             self._writer.add_message(channel, log_time=now, data=data, publish_time=now, sequence=self._seq)
             self._seq += 1
             written += len(data)
         return written
 
-    def write_node(self, node: str, info: dict[str, Any]) -> None:
+    def write_node(self, node: str, info: dict[str, Any]) -> int:
+        """Write a node's record after its outputs; returns the file's size, which now ends on a
+        record boundary (a reader may take everything up to it)."""
         # Metadata records bypass the chunk being filled: finish that chunk first, so that a node's
         # metadata is never on disk before its outputs.
         self._writer.flush()
         self._writer.add_metadata(f"node:{node}", {k: json.dumps(v) for k, v in info.items()})
         self._writer.flush()
+        return self._file.tell()
 
-    def close(self, status: str) -> None:
+    def close(self, status: str) -> int:
+        """Finish the file; returns its size."""
         self._writer.add_metadata("kinehull.end", {"status": status})
         self._writer.finish()
+        size = self._file.tell()
         self._file.close()
+        return size
 
 
 @dataclass
@@ -134,7 +141,7 @@ class RunRecord:
         records = [r for i, r in self._records[topic] if i == iteration]
         return artifact_type(self.channels[topic]["artifact"]).from_records(records)
 
-    def payloads(self, topic: str) -> list[bytes]:
+    def payloads(self, topic: str) -> list[bytearray]:
         """The encoded records of a channel, for bit-exact comparisons."""
         return [codec.encode(m, a) for _, (m, a) in self._records.get(topic, [])]
 

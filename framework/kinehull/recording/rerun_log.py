@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import rerun as rr
 
@@ -12,8 +13,8 @@ from kinehull.artifacts import Artifact
 class RerunRecorder:
     """Saves to ``path`` as it goes; no viewer is started and nothing is sent over a network."""
 
-    def __init__(self, path: Path, run_id: str) -> None:
-        self.rec = rr.RecordingStream("kinehull", recording_id=run_id)
+    def __init__(self, path: Path, run_id: str | None) -> None:
+        self.rec = rr.RecordingStream("kinehull", recording_id=run_id or None)
         self.rec.save(str(path))
 
     def write_artifact(self, node: str, port: str, artifact: Artifact, iteration: int | None = None) -> None:
@@ -23,10 +24,30 @@ class RerunRecorder:
             self.rec.set_time("iteration", sequence=iteration)
             path = f"{node}/iterations/{port}"
         artifact.log_rerun(self.rec, path)
+        self.rec.flush(timeout_sec=0)  # rerun encodes and writes on its own threads, meanwhile
 
-    def write_node(self, node: str, text: str) -> None:
-        self.rec.log(node, rr.TextDocument(text, media_type="text/markdown"), static=True)
+    def write_text(self, entity: str, markdown: str) -> None:
+        self.rec.log(entity, rr.TextDocument(markdown, media_type="text/markdown"), static=True)
 
     def close(self) -> None:
         self.rec.flush()
         self.rec.disconnect()
+
+
+def node_card(node: str, info: dict[str, Any]) -> str:
+    """Markdown for a node's entity: variant, status, timing, parameters, outputs, warnings, error.
+
+    info: the node's record as stored in ``run.mcap`` (``kind``, ``plugin``, ``status``, ...).
+    """
+    timing = f"{info.get('wall_s', 0.0):.2f} s" + (f", peak {info['peak_mb']:.0f} MB" if "peak_mb" in info else "")
+    lines = [f"# {node}: {info.get('kind')}/{info.get('plugin')}", "", f"status {info.get('status')}, {timing}"]
+    sections = {
+        "Parameters": [f"- `{k}` = `{v}`" for k, v in (info.get("params") or {}).items()] or ["(none)"],
+        "Outputs": [f"- **{p}**: {s}" for p, s in (info.get("outputs") or {}).items()],
+        "Warnings": [f"- {w}" for w in info.get("warnings") or []],
+        "Error": [f"`{info['error']}`"] if info.get("error") else [],
+    }
+    for title, body in sections.items():
+        if body:
+            lines += ["", f"## {title}", *body]
+    return "\n".join(lines) + "\n"

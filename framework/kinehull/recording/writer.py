@@ -1,6 +1,8 @@
-"""Both recorders behind one background thread, so that encoding, compressing and writing a
-stage's outputs overlaps the next stage's work. Jobs run in submission order, so a node's
-metadata still follows its outputs on disk."""
+"""The run's recorder: ``run.mcap`` written by a background thread, so that encoding, compressing
+and writing a stage's outputs overlaps the next stage's work, and ``run.rrd`` built from it by
+the rerun writer process (``rrd_process``). Jobs run in submission order, so a node's metadata
+still follows its outputs on disk, and the writer process is told after each node how far the
+MCAP is complete."""
 
 from __future__ import annotations
 
@@ -12,8 +14,9 @@ from pathlib import Path
 from typing import Any
 
 from kinehull.artifacts import Artifact
+from kinehull.recording import rrd_process
 from kinehull.recording.mcap_store import McapRecorder
-from kinehull.recording.rerun_log import RerunRecorder
+from kinehull.recording.rrd_process import RrdWriterError
 
 
 class RecordingError(RuntimeError):
@@ -21,22 +24,35 @@ class RecordingError(RuntimeError):
 
 
 class RunRecorder:
-    """Writes ``run.mcap`` and ``run.rrd`` from a worker thread; ``close`` drains and finishes both."""
+    """Writes ``run.mcap`` from a worker thread and has ``run.rrd`` written from it; ``close`` finishes both."""
 
     mcap: McapRecorder
-    rrd: RerunRecorder
 
     def __init__(self, out_dir: Path, run_meta: dict[str, str], compression: str = "lz4") -> None:
         self._jobs: queue.Queue[Callable[[], None] | None] = queue.Queue()
         self._error: BaseException | None = None
         self._record_s: dict[str, float] = {}
+        self._modules: set[str] = set()  # defining the recorded artifact types, for the writer process
+        self._rrd_error: RrdWriterError | None = None  # kept apart: the MCAP goes on without the .rrd
+        self._out_dir = out_dir
+        try:
+            self.rrd = rrd_process.acquire()
+        except OSError as exc:
+            raise RecordingError(f"could not start the rerun writer process: {exc}") from exc
         self._thread = threading.Thread(target=self._work, name="kinehull-recorder", daemon=True)
         self._thread.start()
-        self._submit(lambda: self._open(out_dir, run_meta, compression))  # opening rerun's stream takes ms
+        self._submit(lambda: self._open(out_dir, run_meta, compression))
 
     def _open(self, out_dir: Path, run_meta: dict[str, str], compression: str) -> None:
         self.mcap = McapRecorder(out_dir / "run.mcap", run_meta, compression)
-        self.rrd = RerunRecorder(out_dir / "run.rrd", run_meta["run_id"])
+        self._to_rrd(lambda: self.rrd.open(out_dir / "run.mcap", out_dir / "run.rrd", run_meta["run_id"]))
+
+    def _to_rrd(self, call: Callable[[], None]) -> None:
+        if self._rrd_error is None:
+            try:
+                call()
+            except RrdWriterError as exc:
+                self._rrd_error = exc
 
     def _work(self) -> None:
         while (job := self._jobs.get()) is not None:
@@ -61,22 +77,21 @@ class RunRecorder:
                     continue
                 try:
                     self.mcap.write_artifact(node, port, art, iteration)
-                    self.rrd.write_artifact(node, port, art, iteration)
                 except Exception as exc:
                     raise RecordingError(
                         f"recording output {port!r} of node {node!r} failed: {type(exc).__name__}: {exc}"
                     ) from exc
+                self._modules.add(type(art).__module__)
             self._record_s[node] = self._record_s.get(node, 0.0) + time.perf_counter() - t0
 
         self._submit(job)
 
-    def node(self, node: str, info: dict[str, Any], markdown: str | None = None) -> None:
+    def node(self, node: str, info: dict[str, Any]) -> None:
         """Record a node's metadata after its outputs; ``record_s`` is filled in here."""
 
         def job() -> None:
-            self.mcap.write_node(node, {**info, "record_s": self._record_s.get(node, 0.0)})
-            if markdown is not None:
-                self.rrd.write_node(node, markdown)
+            end = self.mcap.write_node(node, {**info, "record_s": self._record_s.get(node, 0.0)})
+            self._to_rrd(lambda: self.rrd.advance(end, sorted(self._modules)))
 
         self._submit(job)
 
@@ -84,10 +99,16 @@ class RunRecorder:
         """Drain the queue, finish both files; returns recording seconds per node."""
         self._jobs.put(None)
         self._thread.join()
-        if not hasattr(self, "rrd"):  # opening failed: nothing to finish
+        if not hasattr(self, "mcap"):  # opening failed: nothing to finish
+            rrd_process.release(self.rrd)
             raise RecordingError(f"opening the recordings failed: {self._error}") from self._error
-        self.mcap.close(status if self._error is None else "failed")
-        self.rrd.close()
+        end = self.mcap.close(status if self._error is None else "failed")
+        self._to_rrd(lambda: self.rrd.close(end))
+        rrd_process.release(self.rrd)
         if self._error is not None:
             raise RecordingError(str(self._error)) from self._error
+        if self._rrd_error is not None:
+            raise RecordingError(
+                f"{self._rrd_error}; run.mcap is complete, rebuild run.rrd with: kinehull rrd {self._out_dir}"
+            ) from self._rrd_error
         return dict(self._record_s)

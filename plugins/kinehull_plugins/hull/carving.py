@@ -96,6 +96,7 @@ def carve(
     conservative: bool = False,
     tolerance_px: float = 0.0,
     max_misses: int = 0,
+    distances: Sequence[np.ndarray] | None = None,
 ) -> np.ndarray:
     """Occupancy (nx, ny, nz) bool of the voxels whose centre is inside every silhouette.
 
@@ -103,13 +104,14 @@ def carve(
     not carved by that camera (for rigs where the object leaves some views). ``conservative``: keep
     a voxel if any part of it may project into every silhouette (nothing thin is lost). For noisy
     silhouettes: ``tolerance_px`` keeps voxels that many pixels outside a silhouette, and
-    ``max_misses`` keeps voxels that fall outside at most that many silhouettes.
+    ``max_misses`` keeps voxels that fall outside at most that many silhouettes. ``distances``:
+    the masks' ``silhouette_distance`` where the caller already has them.
     """
     if len(cameras) != len(masks):
         raise ValueError(f"{len(cameras)} cameras but {len(masks)} silhouettes")
     radius = grid.voxel_size * np.sqrt(3) / 2 if conservative else 0.0
-    use_distance = conservative or tolerance_px > 0
-    distances = [silhouette_distance(m) if use_distance else None for m in masks]
+    if distances is None and (conservative or tolerance_px > 0):
+        distances = [silhouette_distance(m) for m in masks]
     total = int(np.prod(grid.shape))
     occupied = np.zeros(total, dtype=bool)
     for start in range(0, total, _CHUNK):
@@ -157,9 +159,10 @@ def auto_bounds(
     mid = centres.mean(axis=0)
     half = np.abs(centres - mid).max() or 1.0
     bounds = np.stack([mid - half, mid + half])
+    distances = [silhouette_distance(m) for m in masks]
     for _ in range(passes):
         grid = Grid.from_bounds(bounds, coarse)
-        occ = carve(cameras, masks, grid, conservative=True)
+        occ = carve(cameras, masks, grid, conservative=True, distances=distances)
         if not occ.any():
             raise ValueError("the silhouettes share no common volume inside the camera rig (empty hull)")
         ijk = np.argwhere(occ)

@@ -1,0 +1,175 @@
+"""The rerun writer process: builds ``run.rrd`` from ``run.mcap`` while the run goes on.
+
+rerun's Python layer holds the GIL for about 0.3 ms per log call, so logging in the run's own
+process slows the stage it overlaps. Here a child process owns the rerun stream: after each node
+the recorder tells it how far ``run.mcap`` is flushed, and it reads that stretch back (from the
+page cache) and logs it (``rrd_convert``). The MCAP stays the single source of what was recorded.
+
+The child is ``python -m kinehull.recording.rrd_process`` (no ``__main__`` guard is needed in the
+caller's script), in its own session so that a terminal's Ctrl-C reaches only the parent, which
+then closes it: an interrupted run's ``.rrd`` is finished too. If the parent dies, the child
+finishes what it was told about and exits. Children are kept for later runs of the same process.
+
+Protocol: JSON lines on the child's stdin (``open``, ``advance``, ``close``); the child answers
+``close`` with one JSON line ``{"error": ...}`` on its original stdout (its fd 1 is pointed at
+stderr, so that nothing a library prints can break the protocol).
+"""
+
+from __future__ import annotations
+
+import importlib
+import json
+import os
+import subprocess
+import sys
+import threading
+from pathlib import Path
+from typing import IO, Any
+
+
+class RrdWriterError(RuntimeError):
+    """Writing ``run.rrd`` failed in the writer process, or the process died."""
+
+
+class RrdWriter:
+    """The parent's handle of one writer process (one run at a time)."""
+
+    def __init__(self) -> None:
+        # The child imports what this process can: its modules define the artifact types.
+        env = {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in sys.path if p)}
+        self._proc = subprocess.Popen(
+            [sys.executable, "-m", "kinehull.recording.rrd_process"],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            env=env,
+            start_new_session=True,
+        )
+
+    @property
+    def alive(self) -> bool:
+        return self._proc.poll() is None
+
+    def _died(self, exc: BaseException | None = None) -> RrdWriterError:
+        code = self._proc.poll()
+        return RrdWriterError(f"the rerun writer process (pid {self._proc.pid}) exited (code {code}): {exc}")
+
+    def _send(self, op: str, **fields: Any) -> None:
+        stdin = self._proc.stdin
+        assert stdin is not None
+        try:
+            stdin.write(json.dumps({"op": op, **fields}).encode() + b"\n")
+            stdin.flush()
+        except OSError as exc:  # BrokenPipeError and kin: the child is gone
+            raise self._died(exc) from exc
+
+    def open(self, mcap: Path, rrd: Path, run_id: str) -> None:
+        self._send("open", mcap=str(mcap), rrd=str(rrd), run_id=run_id)
+
+    def advance(self, end: int, modules: list[str]) -> None:
+        """``run.mcap`` is flushed up to byte ``end``; ``modules`` define artifact types it may hold."""
+        self._send("advance", end=end, modules=modules)
+
+    def close(self, end: int) -> None:
+        """Log up to byte ``end`` and finish ``run.rrd``; raises RrdWriterError with the child's first error."""
+        self._send("close", end=end)
+        assert self._proc.stdout is not None
+        line = self._proc.stdout.readline()
+        if not line:
+            raise self._died()
+        error = json.loads(line)["error"]
+        if error:
+            raise RrdWriterError(error)
+
+
+_idle: list[RrdWriter] = []
+_idle_lock = threading.Lock()
+
+
+def acquire() -> RrdWriter:
+    """A live idle writer process, or a new one."""
+    with _idle_lock:
+        while _idle:
+            writer = _idle.pop()
+            if writer.alive:
+                return writer
+    return RrdWriter()
+
+
+def release(writer: RrdWriter) -> None:
+    """Keep a closed writer process for the next run of this process."""
+    if writer.alive:
+        with _idle_lock:
+            _idle.append(writer)
+
+
+def prestart() -> None:
+    """Start a writer process now if none is idle, so that its start-up overlaps the caller's."""
+    with _idle_lock:
+        if not _idle:
+            _idle.append(RrdWriter())
+
+
+class _Job:
+    """One run's ``.rrd``, in the child. The first error is kept and stops further logging."""
+
+    def __init__(self, msg: dict[str, Any]) -> None:
+        from kinehull.recording.rerun_log import RerunRecorder
+        from kinehull.recording.rrd_convert import McapToRerun
+
+        self.error: str | None = None
+        self._pos = 0
+        self._mcap: IO[bytes] = open(msg["mcap"], "rb")  # noqa: SIM115 - closed in close()
+        self._convert = McapToRerun(RerunRecorder(Path(msg["rrd"]), msg["run_id"]))
+
+    def advance(self, end: int, modules: list[str] | None = None) -> None:
+        if self.error is not None or end <= self._pos:
+            return
+        try:
+            for name in modules or []:
+                importlib.import_module(name)  # registers its artifact types, as in the parent
+            self._mcap.seek(self._pos)
+            data = self._mcap.read(end - self._pos)
+            self._pos = end
+            self._convert.feed(data)
+        except Exception as exc:
+            self.error = f"writing run.rrd failed: {type(exc).__name__}: {exc}"
+
+    def close(self) -> str | None:
+        self._mcap.close()
+        try:
+            self._convert.rrd.close()
+        except Exception as exc:
+            self.error = self.error or f"closing run.rrd failed: {type(exc).__name__}: {exc}"
+        return self.error
+
+
+def main() -> None:
+    """The child's loop: one run after another until stdin closes."""
+    reply = os.fdopen(os.dup(1), "w", buffering=1)
+    os.dup2(2, 1)
+    import kinehull.recording.rrd_convert  # noqa: F401  - rerun, numpy, OpenCV: loaded before the first run
+
+    job: _Job | None = None
+    error: str | None = None
+    for line in sys.stdin:
+        msg = json.loads(line)
+        if msg["op"] == "open":
+            job, error = None, None
+            try:
+                job = _Job(msg)
+            except Exception as exc:  # reported at close
+                error = f"opening run.rrd failed: {type(exc).__name__}: {exc}"
+        elif msg["op"] == "advance" and job is not None:
+            job.advance(msg["end"], msg["modules"])
+        elif msg["op"] == "close":
+            if job is not None:
+                job.advance(msg["end"])
+                error = job.close()
+            reply.write(json.dumps({"error": error}) + "\n")
+            job = None
+    if job is not None:  # the parent is gone: finish what it told us about
+        job.close()
+
+
+if __name__ == "__main__":
+    main()

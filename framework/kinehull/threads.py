@@ -1,0 +1,37 @@
+"""How many BLAS threads the numeric libraries get while a pipeline runs.
+
+OpenBLAS workers spin while they wait for work, so with a full pool every ``points @ R.T`` keeps
+all cores busy, and on a small machine starves the recorder thread and the rerun writer process.
+During a run the BLAS pool gets all cores but one; process-pool workers get one BLAS thread each,
+one worker per core. (Without recording, the visual-hull pipeline takes as long capped as not:
+``benchmarks/bench_recording.py`` prints both.)
+"""
+
+from __future__ import annotations
+
+import os
+from contextlib import AbstractContextManager
+
+from threadpoolctl import threadpool_limits
+
+#: Read by BLAS and OpenMP runtimes that load after a worker starts.
+_SINGLE_THREAD_ENV = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+
+
+def available_cores() -> int:
+    """Cores this process may run on (its CPU affinity where the OS reports one)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
+def run_limits() -> AbstractContextManager[object]:
+    """BLAS on all cores but one, for the duration of a run (restored after)."""
+    return threadpool_limits(limits=max(1, available_cores() - 1), user_api="blas")
+
+
+def single_threaded_worker() -> None:
+    """Process-pool initializer: one BLAS/OpenMP thread, for libraries loaded now and later."""
+    os.environ.update(_SINGLE_THREAD_ENV)
+    threadpool_limits(limits=1)
