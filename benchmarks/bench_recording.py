@@ -78,7 +78,7 @@ def main() -> None:
     ap.add_argument("--frames", type=int, nargs="+", default=[1, 4])
     ap.add_argument("--sizes", nargs="+", default=["320x240", "640x480"])
     ap.add_argument("--resolution", type=int, default=96)
-    ap.add_argument("--repeats", type=int, default=15)
+    ap.add_argument("--repeats", type=int, default=25)
     ap.add_argument("--compression", nargs="+", default=["lz4", "zstd"])
     args = ap.parse_args()
     header = ("mcap", "frames", "size", "recorded s", "baseline s", "uncapped s", "writer busy s", "overhead", "median")

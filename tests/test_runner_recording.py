@@ -179,6 +179,45 @@ def test_killed_run_reads_up_to_the_last_finished_node(toy_run, tmp_path):
     assert "/hull/hull " in summary and "/volume " not in summary
 
 
+KILLED_RUN = """
+import os, signal, sys
+sys.path.insert(0, {tests!r})
+import toy_plugins
+from pathlib import Path
+from kinehull.pipeline import load_pipeline
+from kinehull.registry import load_registry
+from kinehull.runner import run_pipeline
+
+toy_plugins.Volume.run = lambda self, ctx, hull: os.kill(os.getpid(), signal.SIGKILL)
+registry = load_registry((toy_plugins,))
+pipeline, _ = load_pipeline(Path({pipeline!r}), registry)
+run_pipeline(pipeline, Path({out!r}), registry, log=lambda s: None)
+"""
+
+
+def test_a_killed_process_leaves_both_recordings_readable_up_to_the_last_node(toy_pipeline_file, tmp_path):
+    """SIGKILL mid-run: the MCAP reads up to the hull node, and the writer process, seeing its
+    parent gone, finishes the .rrd with what it was told about."""
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "killed"
+    script = KILLED_RUN.format(tests=str(Path(__file__).parent), pipeline=str(toy_pipeline_file), out=str(out))
+    proc = subprocess.run([sys.executable, "-c", script], capture_output=True, timeout=120)
+    assert proc.returncode == -9, proc.stderr.decode()
+    rec = read_run(out / "run.mcap")
+    assert rec.truncated and set(rec.nodes) == {"source", "hull"}
+    deadline, summary = time.monotonic() + 30, ""
+    while "/hull/hull " not in summary and time.monotonic() < deadline:
+        time.sleep(0.2)
+        try:
+            summary = rrd_summary(out / "run.rrd")
+        except Exception:  # still being finished by the orphaned writer
+            summary = ""
+    assert "/hull/hull " in summary and "/source/sequence/cameras/00/image " in summary
+
+
 def test_keyboard_interrupt_closes_the_recording(registry, toy_pipeline_file, tmp_path, monkeypatch):
     import toy_plugins
 

@@ -100,13 +100,10 @@ class McapRecorder:
         self._writer.flush()
         return self._file.tell()
 
-    def close(self, status: str) -> int:
-        """Finish the file; returns its size."""
+    def close(self, status: str) -> None:
         self._writer.add_metadata("kinehull.end", {"status": status})
         self._writer.finish()
-        size = self._file.tell()
         self._file.close()
-        return size
 
 
 @dataclass

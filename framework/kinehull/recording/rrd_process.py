@@ -17,6 +17,8 @@ stderr, so that nothing a library prints can break the protocol).
 
 from __future__ import annotations
 
+import atexit
+import contextlib
 import importlib
 import json
 import os
@@ -69,9 +71,25 @@ class RrdWriter:
         """``run.mcap`` is flushed up to byte ``end``; ``modules`` define artifact types it may hold."""
         self._send("advance", end=end, modules=modules)
 
-    def close(self, end: int) -> None:
-        """Log up to byte ``end`` and finish ``run.rrd``; raises RrdWriterError with the child's first error."""
+    def shutdown(self) -> None:
+        """End the process: it sees its stdin close and exits."""
+        if self._proc.stdin is not None:
+            with contextlib.suppress(OSError):  # a dead child's pipe may refuse the flush
+                self._proc.stdin.close()
+        try:
+            self._proc.wait(timeout=_SHUTDOWN_S)
+        except subprocess.TimeoutExpired:
+            self._proc.kill()
+            self._proc.wait()
+        if self._proc.stdout is not None:
+            self._proc.stdout.close()
+
+    def request_close(self, end: int) -> None:
+        """Ask the child to log up to byte ``end`` and finish ``run.rrd``; ``wait_closed`` waits for it."""
         self._send("close", end=end)
+
+    def wait_closed(self) -> None:
+        """Raises RrdWriterError with the child's first error of this run."""
         assert self._proc.stdout is not None
         line = self._proc.stdout.readline()
         if not line:
@@ -83,6 +101,15 @@ class RrdWriter:
 
 _idle: list[RrdWriter] = []
 _idle_lock = threading.Lock()
+_SHUTDOWN_S = 10.0
+
+
+@atexit.register
+def _shutdown_idle() -> None:
+    with _idle_lock:
+        for writer in _idle:
+            writer.shutdown()
+        _idle.clear()
 
 
 def acquire() -> RrdWriter:
@@ -92,14 +119,17 @@ def acquire() -> RrdWriter:
             writer = _idle.pop()
             if writer.alive:
                 return writer
+            writer.shutdown()
     return RrdWriter()
 
 
 def release(writer: RrdWriter) -> None:
-    """Keep a closed writer process for the next run of this process."""
-    if writer.alive:
-        with _idle_lock:
-            _idle.append(writer)
+    """Keep a closed writer process for the next run of this process (a dead one is cleaned up)."""
+    if not writer.alive:
+        writer.shutdown()
+        return
+    with _idle_lock:
+        _idle.append(writer)
 
 
 def prestart() -> None:

@@ -34,6 +34,7 @@ class RunRecorder:
         self._record_s: dict[str, float] = {}
         self._modules: set[str] = set()  # defining the recorded artifact types, for the writer process
         self._rrd_error: RrdWriterError | None = None  # kept apart: the MCAP goes on without the .rrd
+        self._flushed = 0  # run.mcap is complete up to this byte
         self._out_dir = out_dir
         try:
             self.rrd = rrd_process.acquire()
@@ -90,8 +91,8 @@ class RunRecorder:
         """Record a node's metadata after its outputs; ``record_s`` is filled in here."""
 
         def job() -> None:
-            end = self.mcap.write_node(node, {**info, "record_s": self._record_s.get(node, 0.0)})
-            self._to_rrd(lambda: self.rrd.advance(end, sorted(self._modules)))
+            self._flushed = self.mcap.write_node(node, {**info, "record_s": self._record_s.get(node, 0.0)})
+            self._to_rrd(lambda: self.rrd.advance(self._flushed, sorted(self._modules)))
 
         self._submit(job)
 
@@ -102,8 +103,10 @@ class RunRecorder:
         if not hasattr(self, "mcap"):  # opening failed: nothing to finish
             rrd_process.release(self.rrd)
             raise RecordingError(f"opening the recordings failed: {self._error}") from self._error
-        end = self.mcap.close(status if self._error is None else "failed")
-        self._to_rrd(lambda: self.rrd.close(end))
+        # The .rrd needs nothing after the last node's record, so it is finished beside the MCAP's summary.
+        self._to_rrd(lambda: self.rrd.request_close(self._flushed))
+        self.mcap.close(status if self._error is None else "failed")
+        self._to_rrd(self.rrd.wait_closed)
         rrd_process.release(self.rrd)
         if self._error is not None:
             raise RecordingError(str(self._error)) from self._error
