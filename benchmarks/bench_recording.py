@@ -1,7 +1,9 @@
 """Recording overhead on the visual-hull pipeline: wall time of a recorded run against the same
 run with the recorders replaced by a no-op (the baseline, measured in the same process), as a share
-of the recorded run's wall time. Also prints the recorder thread's own busy time, and a second
-baseline without the run's thread caps (kinehull.threads), to show the caps cost nothing.
+of the recorded run's wall time. ``overhead`` is the median over interleaved (recorded, baseline)
+pairs, which a drifting machine moves least; ``best-of`` compares the fastest of each. Also prints
+the best times, the recorder thread's own busy time, and a second baseline without the run's
+thread caps (kinehull.threads), to show the caps cost nothing.
 
     .venv/bin/python benchmarks/bench_recording.py [--frames 1 4] [--sizes 320x240 640x480]
 """
@@ -81,14 +83,15 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=25)
     ap.add_argument("--compression", nargs="+", default=["lz4", "zstd"])
     args = ap.parse_args()
-    header = ("mcap", "frames", "size", "recorded s", "baseline s", "uncapped s", "writer busy s", "overhead", "median")
-    print(" ".join(f"{h:>{w}}" for h, w in zip(header, (5, 6, 8, 10, 10, 10, 13, 9, 7))))
+    header = ("mcap", "frames", "size", "recorded s", "baseline s", "uncapped s", "writer busy s")
+    header += ("overhead", "best-of")
+    print(" ".join(f"{h:>{w}}" for h, w in zip(header, (5, 6, 8, 10, 10, 10, 13, 9, 8))))
     for compression in args.compression:
         for size in args.sizes:
             for frames in args.frames:
                 rec, base, free, busy, paired = measure(frames, size, args.resolution, args.repeats, compression)
                 times = f"{rec:10.3f} {base:10.3f} {free:10.3f} {busy:13.3f}"
-                print(f"{compression:>5} {frames:>6} {size:>8} {times} {(rec - base) / rec:9.1%} {paired:7.1%}")
+                print(f"{compression:>5} {frames:>6} {size:>8} {times} {paired:9.1%} {(rec - base) / rec:8.1%}")
 
 
 if __name__ == "__main__":
