@@ -28,6 +28,8 @@ PIPELINE = Path(__file__).resolve().parents[1] / "pipelines" / "visual_hull.toml
 class NullRecorder:
     """Stands in for RunRecorder: records nothing."""
 
+    warnings: list[str] = []
+
     def __init__(self, out_dir: Path, run_meta: dict, compression: str = "lz4") -> None:
         pass
 

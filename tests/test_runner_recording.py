@@ -180,7 +180,7 @@ def test_killed_run_reads_up_to_the_last_finished_node(toy_run, tmp_path):
 
 
 KILLED_RUN = """
-import os, signal, sys
+import os, signal, sys, time
 sys.path.insert(0, {tests!r})
 import toy_plugins
 from pathlib import Path
@@ -188,7 +188,13 @@ from kinehull.pipeline import load_pipeline
 from kinehull.registry import load_registry
 from kinehull.runner import run_pipeline
 
-toy_plugins.Volume.run = lambda self, ctx, hull: os.kill(os.getpid(), signal.SIGKILL)
+def killed(self, ctx, hull):
+    while b"node:hull" not in Path({out!r}, "run.mcap").read_bytes():  # the recorder thread got there
+        time.sleep(0.01)
+    os.kill(os.getpid(), signal.SIGKILL)
+
+
+toy_plugins.Volume.run = killed
 registry = load_registry((toy_plugins,))
 pipeline, _ = load_pipeline(Path({pipeline!r}), registry)
 run_pipeline(pipeline, Path({out!r}), registry, log=lambda s: None)
@@ -200,22 +206,82 @@ def test_a_killed_process_leaves_both_recordings_readable_up_to_the_last_node(to
     parent gone, finishes the .rrd with what it was told about."""
     import subprocess
     import sys
-    import time
 
     out = tmp_path / "killed"
     script = KILLED_RUN.format(tests=str(Path(__file__).parent), pipeline=str(toy_pipeline_file), out=str(out))
+    # run() returns once the pipes close: the orphaned writer holds the inherited stderr until it exits.
     proc = subprocess.run([sys.executable, "-c", script], capture_output=True, timeout=120)
     assert proc.returncode == -9, proc.stderr.decode()
     rec = read_run(out / "run.mcap")
     assert rec.truncated and set(rec.nodes) == {"source", "hull"}
-    deadline, summary = time.monotonic() + 30, ""
-    while "/hull/hull " not in summary and time.monotonic() < deadline:
-        time.sleep(0.2)
-        try:
-            summary = rrd_summary(out / "run.rrd")
-        except Exception:  # still being finished by the orphaned writer
-            summary = ""
+    summary = rrd_summary(out / "run.rrd")
     assert "/hull/hull " in summary and "/source/sequence/cameras/00/image " in summary
+
+
+def test_a_writer_process_dying_mid_run_fails_the_run_but_not_the_mcap(
+    registry, toy_pipeline_file, tmp_path, monkeypatch
+):
+    from kinehull.recording import rrd_process
+    from kinehull.recording.writer import RecordingError
+
+    advance = rrd_process.RrdWriter.advance
+
+    def die_first(self, end, modules):
+        self._proc.kill()
+        self._proc.wait()
+        advance(self, end, modules)
+
+    monkeypatch.setattr(rrd_process.RrdWriter, "advance", die_first)
+    pipeline, _ = load_pipeline(toy_pipeline_file, registry)
+    with pytest.raises(RecordingError, match=r"exited.*run.mcap is complete"):
+        run_pipeline(pipeline, tmp_path / "r", registry, log=lambda s: None)
+    rec = read_run(tmp_path / "r" / "run.mcap")
+    assert rec.status == "ok" and set(rec.nodes) == {"source", "hull", "volume", "export"}
+
+
+def test_an_output_the_writer_cannot_draw_is_a_warning_and_the_rest_is_drawn(registry, tmp_path):
+    from kinehull.pipeline import build_pipeline
+
+    raw = {
+        "nodes": {
+            "src": {"kind": "source", "plugin": "toy-spheres", "params": {"frames": 1}},
+            "hull": {"kind": "hull", "plugin": "voxel-carving", "inputs": {"sequence": "src.sequence"}},
+            "odd": {"kind": "evaluator", "plugin": "toy-undrawable", "inputs": {"hull": "hull.hull"}},
+            "vol": {"kind": "evaluator", "plugin": "toy-volume", "inputs": {"hull": "hull.hull"}},
+        }
+    }
+    logged: list[str] = []
+    run_pipeline(build_pipeline(raw, registry), tmp_path / "r", registry, log=logged.append)
+    assert any("node 'odd'" in line and "cannot be drawn" in line for line in logged)
+    summary = rrd_summary(tmp_path / "r" / "run.rrd")
+    assert "/hull/hull " in summary and "/vol/metrics/volume_l " in summary and "/odd " in summary
+    assert "/odd/metrics" not in summary
+    assert read_run(tmp_path / "r" / "run.mcap").output("odd", "metrics").scalars == {"v": 1.0}
+
+
+def test_rebuilding_without_an_artifact_type_skips_its_outputs_only(toy_run, tmp_path, monkeypatch):
+    from kinehull.artifacts import ARTIFACT_TYPES
+
+    _, out, _ = toy_run
+    monkeypatch.delitem(ARTIFACT_TYPES, "VoxelHull")  # as if defined in a module this process lacks
+    problems = mcap_to_rrd(out / "run.mcap", tmp_path / "r.rrd")
+    assert problems and all("VoxelHull" in p for p in problems)
+    summary = rrd_summary(tmp_path / "r.rrd")
+    assert "/hull/hull " not in summary and "/hull " in summary and "/source/sequence/cameras/00 " in summary
+
+
+def test_older_recordings_with_one_record_per_frame_still_decode(toy_run):
+    import numpy as np
+
+    _, _, result = toy_run
+    seq = result.output("source", "sequence")
+    old = [r for r in seq.to_records() if r[0].get("part") != "view"]
+    for k in range(len(seq)):
+        v = seq.frame(k)
+        arrays = {f"image_{c}": v.images[c] for c in range(len(seq.rig))}
+        arrays |= {f"mask_{c}": np.packbits(v.masks[c], axis=None) for c in range(len(seq.rig))}
+        old.append(({"part": "frame", "index": k}, arrays))
+    assert type(seq).from_records(old).same_as(seq)
 
 
 def test_keyboard_interrupt_closes_the_recording(registry, toy_pipeline_file, tmp_path, monkeypatch):

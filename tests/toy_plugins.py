@@ -166,7 +166,29 @@ class BadMetrics(Stage):
         return {"metrics": Metrics({"scalars": {"v": 1.0}, "tags": {"a", "b"}})}
 
 
+class Undrawable(Metrics):
+    """Records fine, but cannot be drawn in rerun."""
+
+    type_name = "ToyUndrawable"
+
+    def log_rerun(self, rec, path):  # type: ignore[no-untyped-def]
+        raise ValueError("this artifact cannot be drawn")
+
+
+class UndrawableMetrics(Stage):
+    """Outputs an artifact whose log_rerun fails (in the rerun writer process)."""
+
+    kind = "evaluator"
+    name = "toy-undrawable"
+    inputs = {"hull": Port(VoxelHull)}
+    outputs = {"metrics": Port(Undrawable)}
+
+    def run(self, ctx: Context, hull: VoxelHull) -> dict:
+        return {"metrics": Undrawable({"scalars": {"v": 1.0}})}
+
+
 @hookimpl(specname="kinehull_register_stages")
 def register_error_helpers(register):  # type: ignore[no-untyped-def]
     register(NeedsTruth)
     register(BadMetrics)
+    register(UndrawableMetrics)

@@ -125,7 +125,8 @@ def cmd_rrd(args: argparse.Namespace, registry: Registry) -> int:
     if not mcap.is_file():
         raise ReviewError(f"{mcap}: no kinehull recording here")
     out = Path(args.out) if args.out else run / "run.rrd"
-    mcap_to_rrd(mcap, out)
+    for text in mcap_to_rrd(mcap, out):
+        print(f"warning: not drawn: {text}", file=sys.stderr)
     print(f"{out} rebuilt from {mcap}")
     return 0
 

@@ -180,6 +180,8 @@ def run_pipeline(
             for name, seconds in recorder.close(status).items():
                 if name in results:
                     results[name].record_s = seconds
+            for text in recorder.warnings:
+                log(f"warning: run.rrd: {text}")
     return RunResult(out_dir, results)
 
 

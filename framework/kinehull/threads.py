@@ -10,7 +10,9 @@ one worker per core. (Without recording, the visual-hull pipeline takes as long 
 from __future__ import annotations
 
 import os
-from contextlib import AbstractContextManager
+import threading
+from collections.abc import Iterator
+from contextlib import contextmanager
 
 from threadpoolctl import threadpool_limits
 
@@ -26,9 +28,27 @@ def available_cores() -> int:
         return os.cpu_count() or 1
 
 
-def run_limits() -> AbstractContextManager[object]:
-    """BLAS on all cores but one, for the duration of a run (restored after)."""
-    return threadpool_limits(limits=max(1, available_cores() - 1), user_api="blas")
+_runs = 0  # runs in progress in this process (in threads): the cap holds until the last ends
+_runs_lock = threading.Lock()
+_limiter: threadpool_limits | None = None
+
+
+@contextmanager
+def run_limits() -> Iterator[None]:
+    """BLAS on all cores but one while any run of this process is going (restored after)."""
+    global _runs, _limiter
+    with _runs_lock:
+        if _runs == 0:
+            _limiter = threadpool_limits(limits=max(1, available_cores() - 1), user_api="blas")
+        _runs += 1
+    try:
+        yield
+    finally:
+        with _runs_lock:
+            _runs -= 1
+            if _runs == 0 and _limiter is not None:
+                _limiter.restore_original_limits()
+                _limiter = None
 
 
 def single_threaded_worker() -> None:

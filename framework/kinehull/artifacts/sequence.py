@@ -123,11 +123,18 @@ class MultiViewSequence(Artifact):
         rig = CameraRig.from_records([r for r in records if r[0].get("part") == "rig"])
         names = next(m["names"] for m, _ in records if m.get("part") == "frames")
         views: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
+
+        def add(k: int, c: int, image: np.ndarray, bits: np.ndarray) -> None:
+            cam = rig.cameras[c]
+            mask = np.unpackbits(bits, count=cam.width * cam.height).reshape(cam.height, cam.width)
+            views[k, c] = (image, mask.astype(bool))
+
         for meta, a in records:
             if meta.get("part") == "view":
-                cam = rig.cameras[meta["camera"]]
-                mask = np.unpackbits(a["mask"], count=cam.width * cam.height).reshape(cam.height, cam.width)
-                views[meta["frame"], meta["camera"]] = (a["image"], mask.astype(bool))
+                add(meta["frame"], meta["camera"], a["image"], a["mask"])
+            elif meta.get("part") == "frame":  # older recordings: one record per frame, not per view
+                for c in range(len(rig)):
+                    add(meta["index"], c, a[f"image_{c}"], a[f"mask_{c}"])
         frames: dict[int, FrameViews] = {}
         for k in sorted({k for k, _ in views}):
             try:

@@ -34,10 +34,11 @@ class RerunRecorder:
         self.rec.disconnect()
 
 
-def node_card(node: str, info: dict[str, Any]) -> str:
+def node_card(node: str, info: dict[str, Any], not_drawn: list[str] | None = None) -> str:
     """Markdown for a node's entity: variant, status, timing, parameters, outputs, warnings, error.
 
     info: the node's record as stored in ``run.mcap`` (``kind``, ``plugin``, ``status``, ...).
+    not_drawn: outputs that are in the MCAP but could not be logged to rerun, and why.
     """
     timing = f"{info.get('wall_s', 0.0):.2f} s" + (f", peak {info['peak_mb']:.0f} MB" if "peak_mb" in info else "")
     lines = [f"# {node}: {info.get('kind')}/{info.get('plugin')}", "", f"status {info.get('status')}, {timing}"]
@@ -46,6 +47,7 @@ def node_card(node: str, info: dict[str, Any]) -> str:
         "Outputs": [f"- **{p}**: {s}" for p, s in (info.get("outputs") or {}).items()],
         "Warnings": [f"- {w}" for w in info.get("warnings") or []],
         "Error": [f"`{info['error']}`"] if info.get("error") else [],
+        "Not drawn here (the MCAP has them)": [f"- {t}" for t in not_drawn or []],
     }
     for title, body in sections.items():
         if body:

@@ -7,6 +7,7 @@ logged when its record arrives, with the node's card; the run's resolved pipelin
 
 from __future__ import annotations
 
+import contextlib
 import io
 import json
 import struct
@@ -30,10 +31,15 @@ def _records(data: bytes, first: bool) -> Iterator[McapRecord]:
 
 
 class McapToRerun:
-    """Logs the records of consecutive stretches of one MCAP file into ``rrd``."""
+    """Logs the records of consecutive stretches of one MCAP file into ``rrd``.
+
+    An output that cannot be drawn (its type's module is not importable here, or its
+    ``log_rerun`` fails) does not stop the rest: it is named in its node's card and in ``problems``.
+    """
 
     def __init__(self, rrd: RerunRecorder) -> None:
         self.rrd = rrd
+        self.problems: list[str] = []
         self._first = True
         self._channels: dict[int, dict[str, str]] = {}
         self._pending: dict[tuple[int, int | None], list[Record]] = {}
@@ -55,21 +61,37 @@ class McapToRerun:
         self._first = False
 
     def _node(self, node: str, info: dict) -> None:
+        not_drawn = []
         for key in [k for k in self._pending if self._channels[k[0]]["node"] == node]:
             channel, records = self._channels[key[0]], self._pending.pop(key)
-            artifact = artifact_type(channel["artifact"]).from_records(records)
-            self.rrd.write_artifact(node, channel["port"], artifact, key[1])
-        self.rrd.write_text(node, node_card(node, info))
+            try:
+                artifact = artifact_type(channel["artifact"]).from_records(records)
+                self.rrd.write_artifact(node, channel["port"], artifact, key[1])
+            except Exception as exc:
+                not_drawn.append(f"output {channel['port']!r} ({channel['artifact']}): {type(exc).__name__}: {exc}")
+        self.problems += [f"node {node!r}: {text}" for text in not_drawn]
+        self.rrd.write_text(node, node_card(node, info, not_drawn))
 
 
-def mcap_to_rrd(mcap: Path, rrd: Path) -> None:
-    """Write ``rrd`` from a whole (finished or cut-short) ``mcap`` file, with the run's recording id."""
+_CUT_SHORT = (McapError, ValueError, struct.error)  # what a file cut by a killed run raises at the cut
+
+
+def mcap_to_rrd(mcap: Path, rrd: Path) -> list[str]:
+    """Write ``rrd`` from a whole (finished or cut-short) ``mcap`` file, with the run's recording id.
+
+    Returns the outputs that could not be drawn (see ``McapToRerun``).
+    """
     data = mcap.read_bytes()
-    run = next((r for r in _records(data, True) if isinstance(r, Metadata) and r.name == "kinehull.run"), None)
-    recorder = RerunRecorder(rrd, run.metadata.get("run_id") if run else None)
+    run_id = None
+    with contextlib.suppress(*_CUT_SHORT):
+        run = next((r for r in _records(data, True) if isinstance(r, Metadata) and r.name == "kinehull.run"), None)
+        run_id = run.metadata.get("run_id") if run else None
+    recorder = RerunRecorder(rrd, run_id)
+    convert = McapToRerun(recorder)
     try:
-        McapToRerun(recorder).feed(data)
-    except (McapError, ValueError, struct.error):
-        pass  # a file cut short by a killed run: the nodes before the cut are logged
+        convert.feed(data)
+    except _CUT_SHORT:
+        pass  # the nodes before the cut are logged
     finally:
         recorder.close()
+    return convert.problems

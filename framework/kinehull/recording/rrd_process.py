@@ -10,9 +10,14 @@ caller's script), in its own session so that a terminal's Ctrl-C reaches only th
 then closes it: an interrupted run's ``.rrd`` is finished too. If the parent dies, the child
 finishes what it was told about and exits. Children are kept for later runs of the same process.
 
+An output the child cannot draw (its artifact type lives in a module it cannot import, such as
+the caller's ``__main__``, or its ``log_rerun`` fails) is named in its node's card and returned as
+a warning; the rest of the ``.rrd`` is still written. A child that dies or stops answering is a
+``RrdWriterError``.
+
 Protocol: JSON lines on the child's stdin (``open``, ``advance``, ``close``); the child answers
-``close`` with one JSON line ``{"error": ...}`` on its original stdout (its fd 1 is pointed at
-stderr, so that nothing a library prints can break the protocol).
+``close`` with one JSON line ``{"error": ..., "warnings": [...]}`` on its original stdout (its
+fd 1 is pointed at stderr, so that nothing a library prints can break the protocol).
 """
 
 from __future__ import annotations
@@ -22,11 +27,16 @@ import contextlib
 import importlib
 import json
 import os
+import select
+import signal
 import subprocess
 import sys
 import threading
 from pathlib import Path
 from typing import IO, Any
+
+#: Seconds the parent waits for a finished run.rrd after the last node (its last stretch, a flush).
+_CLOSE_TIMEOUT_S = 300.0
 
 
 class RrdWriterError(RuntimeError):
@@ -37,14 +47,20 @@ class RrdWriter:
     """The parent's handle of one writer process (one run at a time)."""
 
     def __init__(self) -> None:
-        # The child imports what this process can: its modules define the artifact types.
+        # The child imports what this process can: its modules define the artifact types. (-P: the
+        # working directory is not put first on its path; sys.path is passed explicitly.)
         env = {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in sys.path if p)}
+        # Its own session (process group on Windows): a terminal's Ctrl-C reaches only the parent.
+        flags = 0
+        if sys.platform == "win32":
+            flags = subprocess.CREATE_NEW_PROCESS_GROUP
         self._proc = subprocess.Popen(
-            [sys.executable, "-m", "kinehull.recording.rrd_process"],
+            [sys.executable, "-P", "-m", "kinehull.recording.rrd_process"],
             stdin=subprocess.PIPE,
             stdout=subprocess.PIPE,
             env=env,
-            start_new_session=True,
+            start_new_session=sys.platform != "win32",
+            creationflags=flags,
         )
 
     @property
@@ -68,8 +84,9 @@ class RrdWriter:
         self._send("open", mcap=str(mcap), rrd=str(rrd), run_id=run_id)
 
     def advance(self, end: int, modules: list[str]) -> None:
-        """``run.mcap`` is flushed up to byte ``end``; ``modules`` define artifact types it may hold."""
-        self._send("advance", end=end, modules=modules)
+        """``run.mcap`` is flushed up to byte ``end``; ``modules`` define artifact types it may hold
+        (imported with this process's current ``sys.path``)."""
+        self._send("advance", end=end, modules=modules, sys_path=[p for p in sys.path if p])
 
     def shutdown(self) -> None:
         """End the process: it sees its stdin close and exits."""
@@ -88,15 +105,23 @@ class RrdWriter:
         """Ask the child to log up to byte ``end`` and finish ``run.rrd``; ``wait_closed`` waits for it."""
         self._send("close", end=end)
 
-    def wait_closed(self) -> None:
-        """Raises RrdWriterError with the child's first error of this run."""
-        assert self._proc.stdout is not None
-        line = self._proc.stdout.readline()
+    def wait_closed(self, timeout_s: float = _CLOSE_TIMEOUT_S) -> list[str]:
+        """The outputs the child could not draw; raises RrdWriterError if it failed, died, or did
+        not finish within ``timeout_s`` (then it is killed)."""
+        stdout = self._proc.stdout
+        assert stdout is not None
+        if sys.platform != "win32":  # select() does not take pipes on Windows: there we wait as long as it takes
+            ready, _, _ = select.select([stdout], [], [], timeout_s)
+            if not ready:
+                self._proc.kill()
+                raise RrdWriterError(f"the rerun writer process did not finish run.rrd within {timeout_s:.0f} s")
+        line = stdout.readline()
         if not line:
             raise self._died()
-        error = json.loads(line)["error"]
-        if error:
-            raise RrdWriterError(error)
+        reply = json.loads(line)
+        if reply["error"]:
+            raise RrdWriterError(reply["error"])
+        return list(reply["warnings"])
 
 
 _idle: list[RrdWriter] = []
@@ -140,7 +165,8 @@ def prestart() -> None:
 
 
 class _Job:
-    """One run's ``.rrd``, in the child. The first error is kept and stops further logging."""
+    """One run's ``.rrd``, in the child. A fatal error (reading the MCAP, writing the ``.rrd``) is
+    kept and stops further logging; outputs that cannot be drawn are only collected."""
 
     def __init__(self, msg: dict[str, Any]) -> None:
         from kinehull.recording.rerun_log import RerunRecorder
@@ -151,51 +177,58 @@ class _Job:
         self._mcap: IO[bytes] = open(msg["mcap"], "rb")  # noqa: SIM115 - closed in close()
         self._convert = McapToRerun(RerunRecorder(Path(msg["rrd"]), msg["run_id"]))
 
-    def advance(self, end: int, modules: list[str] | None = None) -> None:
+    def advance(self, end: int, modules: list[str] | None = None, sys_path: list[str] | None = None) -> None:
         if self.error is not None or end <= self._pos:
             return
-        try:
-            for name in modules or []:
+        sys.path.extend(p for p in sys_path or [] if p not in sys.path)
+        for name in modules or []:
+            try:
                 importlib.import_module(name)  # registers its artifact types, as in the parent
+            except Exception:  # its outputs are reported as not drawn
+                continue
+        try:
             self._mcap.seek(self._pos)
             data = self._mcap.read(end - self._pos)
+            if len(data) != end - self._pos:
+                raise OSError(f"read {len(data)} of the {end - self._pos} bytes flushed to {self._mcap.name}")
             self._pos = end
             self._convert.feed(data)
         except Exception as exc:
             self.error = f"writing run.rrd failed: {type(exc).__name__}: {exc}"
 
-    def close(self) -> str | None:
+    def close(self) -> dict[str, Any]:
         self._mcap.close()
         try:
             self._convert.rrd.close()
         except Exception as exc:
             self.error = self.error or f"closing run.rrd failed: {type(exc).__name__}: {exc}"
-        return self.error
+        return {"error": self.error, "warnings": self._convert.problems}
 
 
 def main() -> None:
     """The child's loop: one run after another until stdin closes."""
     reply = os.fdopen(os.dup(1), "w", buffering=1)
     os.dup2(2, 1)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent closes us, also after Ctrl-C
     import kinehull.recording.rrd_convert  # noqa: F401  - rerun, numpy, OpenCV: loaded before the first run
 
     job: _Job | None = None
-    error: str | None = None
+    result: dict[str, Any] = {"error": None, "warnings": []}
     for line in sys.stdin:
         msg = json.loads(line)
         if msg["op"] == "open":
-            job, error = None, None
+            job, result = None, {"error": None, "warnings": []}
             try:
                 job = _Job(msg)
             except Exception as exc:  # reported at close
-                error = f"opening run.rrd failed: {type(exc).__name__}: {exc}"
+                result["error"] = f"opening run.rrd failed: {type(exc).__name__}: {exc}"
         elif msg["op"] == "advance" and job is not None:
-            job.advance(msg["end"], msg["modules"])
+            job.advance(msg["end"], msg["modules"], msg["sys_path"])
         elif msg["op"] == "close":
             if job is not None:
                 job.advance(msg["end"])
-                error = job.close()
-            reply.write(json.dumps({"error": error}) + "\n")
+                result = job.close()
+            reply.write(json.dumps(result) + "\n")
             job = None
     if job is not None:  # the parent is gone: finish what it told us about
         job.close()

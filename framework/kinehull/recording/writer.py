@@ -35,6 +35,7 @@ class RunRecorder:
         self._modules: set[str] = set()  # defining the recorded artifact types, for the writer process
         self._rrd_error: RrdWriterError | None = None  # kept apart: the MCAP goes on without the .rrd
         self._flushed = 0  # run.mcap is complete up to this byte
+        self.warnings: list[str] = []  # from the rerun writer: outputs it could not draw
         self._out_dir = out_dir
         try:
             self.rrd = rrd_process.acquire()
@@ -97,17 +98,24 @@ class RunRecorder:
         self._submit(job)
 
     def close(self, status: str) -> dict[str, float]:
-        """Drain the queue, finish both files; returns recording seconds per node."""
+        """Drain the queue, finish both files; returns recording seconds per node. Outputs that
+        could not be drawn in the ``.rrd`` are left in ``warnings``."""
         self._jobs.put(None)
         self._thread.join()
-        if not hasattr(self, "mcap"):  # opening failed: nothing to finish
-            rrd_process.release(self.rrd)
-            raise RecordingError(f"opening the recordings failed: {self._error}") from self._error
-        # The .rrd needs nothing after the last node's record, so it is finished beside the MCAP's summary.
-        self._to_rrd(lambda: self.rrd.request_close(self._flushed))
-        self.mcap.close(status if self._error is None else "failed")
-        self._to_rrd(self.rrd.wait_closed)
-        rrd_process.release(self.rrd)
+        healthy = False
+        try:
+            if not hasattr(self, "mcap"):  # opening failed: nothing to finish
+                raise RecordingError(f"opening the recordings failed: {self._error}") from self._error
+            # The .rrd needs nothing after the last node's record: it is finished beside the MCAP's summary.
+            self._to_rrd(lambda: self.rrd.request_close(self._flushed))
+            self.mcap.close(status if self._error is None else "failed")
+            self._to_rrd(lambda: self.warnings.extend(self.rrd.wait_closed()))
+            healthy = self._rrd_error is None
+        finally:
+            if healthy:
+                rrd_process.release(self.rrd)
+            else:  # in an unknown state: not for another run
+                self.rrd.shutdown()
         if self._error is not None:
             raise RecordingError(str(self._error)) from self._error
         if self._rrd_error is not None:
