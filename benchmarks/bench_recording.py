@@ -6,6 +6,7 @@ the best times, the recorder thread's own busy time, and a second baseline witho
 thread caps (kinehull.threads), to show the caps cost nothing.
 
     .venv/bin/python benchmarks/bench_recording.py [--frames 1 4] [--sizes 320x240 640x480]
+    .venv/bin/python benchmarks/bench_recording.py --pipeline pipelines/rigid_sfs.toml --repeats 2 --compression lz4
 """
 
 from __future__ import annotations
@@ -58,13 +59,11 @@ def timed_run(  # type: ignore[no-untyped-def]
         runner.RunRecorder, runner.run_limits = real, limits  # type: ignore[misc]
 
 
-def measure(frames: int, size: str, resolution: int, repeats: int, compression: str) -> tuple[float, ...]:
+def measure(path: Path, overrides: list[str], repeats: int, compression: str) -> tuple[float, ...]:
     """Best-of-``repeats`` (recorded, baseline, uncapped baseline wall s, recorder busy s), then the
     median over the interleaved repeats of each pair's overhead (robust to the machine drifting)."""
     registry = load_registry()
-    w, h = size.split("x")
-    overrides = [f"source.frames={frames}", f"source.width={w}", f"source.height={h}", f"hull.resolution={resolution}"]
-    pipeline, _ = load_pipeline(PIPELINE, registry, overrides)
+    pipeline, _ = load_pipeline(path, registry, overrides)
     timed_run(pipeline, registry, True)  # warm caches (imports, ray grids) before timing either
     recorded, baseline, uncapped, busy = [], [], [], []
     for _ in range(repeats):
@@ -84,16 +83,22 @@ def main() -> None:
     ap.add_argument("--resolution", type=int, default=96)
     ap.add_argument("--repeats", type=int, default=25)
     ap.add_argument("--compression", nargs="+", default=["lz4", "zstd"])
+    ap.add_argument("--pipeline", type=Path, help="time this pipeline file as it is (no frame/size overrides)")
     args = ap.parse_args()
     header = ("mcap", "frames", "size", "recorded s", "baseline s", "uncapped s", "writer busy s")
     header += ("overhead", "best-of")
     print(" ".join(f"{h:>{w}}" for h, w in zip(header, (5, 6, 8, 10, 10, 10, 13, 9, 8))))
     for compression in args.compression:
-        for size in args.sizes:
+        cases: list[tuple[str, str, list[str]]] = [("-", "-", [])] if args.pipeline else []
+        for size in [] if args.pipeline else args.sizes:
+            w, h = size.split("x")
             for frames in args.frames:
-                rec, base, free, busy, paired = measure(frames, size, args.resolution, args.repeats, compression)
-                times = f"{rec:10.3f} {base:10.3f} {free:10.3f} {busy:13.3f}"
-                print(f"{compression:>5} {frames:>6} {size:>8} {times} {paired:9.1%} {(rec - base) / rec:8.1%}")
+                overrides = [f"source.frames={frames}", f"source.width={w}", f"source.height={h}"]
+                cases.append((str(frames), size, [*overrides, f"hull.resolution={args.resolution}"]))
+        for frames_text, size, overrides in cases:
+            rec, base, free, busy, paired = measure(args.pipeline or PIPELINE, overrides, args.repeats, compression)
+            times = f"{rec:10.3f} {base:10.3f} {free:10.3f} {busy:13.3f}"
+            print(f"{compression:>5} {frames_text:>6} {size:>8} {times} {paired:9.1%} {(rec - base) / rec:8.1%}")
 
 
 if __name__ == "__main__":
