@@ -163,6 +163,16 @@ def test_resolved_pipeline_round_trips(registry, toy_pipeline_file, tmp_path):
     assert q.nodes["hull"].params == p.nodes["hull"].params
 
 
+def test_console_script_output_piped_into_head_ends_quietly():
+    exe = Path(sys.executable).parent / "kinehull"
+    proc = subprocess.Popen([str(exe), "plugins"], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    assert proc.stdout is not None and proc.stderr is not None
+    proc.stdout.readline()
+    proc.stdout.close()  # as `| head -1` does
+    err = proc.stderr.read().decode()
+    assert proc.wait(timeout=60) == 0 and "Traceback" not in err and "BrokenPipe" not in err
+
+
 def test_console_script_reports_errors_without_traceback(tmp_path):
     path = tmp_path / "bad.toml"
     path.write_text(GOOD.replace('"voxel-carving"', '"nope"').replace("{data}", "x"))

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -218,8 +219,11 @@ def main(argv: list[str] | None = None) -> int:
         if getattr(args, "func", None) is None:
             return 2
         if args.func in (cmd_plugins, cmd_run, cmd_review, cmd_replay, cmd_rrd, cmd_view, cmd_demo):
-            return int(args.func(args, registry))
-        return int(args.func(args))
+            code = int(args.func(args, registry))
+        else:
+            code = int(args.func(args))
+        sys.stdout.flush()  # a reader that went away shows here, in the handler below, not at exit
+        return code
     except (PipelineError, RegistryError, ReviewError, CaptureError, RunDirError) as exc:
         print(f"kinehull: error: {exc}", file=sys.stderr)
         return 2
@@ -231,6 +235,9 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("kinehull: interrupted; what finished is recorded", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # output piped into `head` and the like, which stopped reading
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # no second error at exit
+        return 0
 
 
 if __name__ == "__main__":
