@@ -4,14 +4,13 @@ from __future__ import annotations
 
 import json
 
-from pydantic import Field
-
 from kinehull.artifacts import RigidMotions
 from kinehull.stage import Context, Params, Port, Stage
+from kinehull_plugins.exporters.filenames import artifact_filename
 
 
 class MotionsJsonParams(Params):
-    filename: str = Field("motions.json", pattern=r"^[\w.-]+\.json$", description="file name under artifacts/")
+    filename: str = artifact_filename("motions.json")
 
 
 class MotionsJson(Stage):

@@ -9,10 +9,11 @@ from kinehull.artifacts import RigidMotions, SurfacePoints, VoxelHull
 from kinehull.geometry.rigid import apply, invert
 from kinehull.io.ply import voxel_surface_mesh, write_ply
 from kinehull.stage import Context, Params, Port, Stage, StageError
+from kinehull_plugins.exporters.filenames import artifact_filename
 
 
 class HullPlyParams(Params):
-    filename: str = Field("hull.ply", pattern=r"^[\w.-]+\.ply$", description="file name under artifacts/")
+    filename: str = artifact_filename("hull.ply")
 
 
 class HullPly(Stage):
@@ -31,7 +32,7 @@ class HullPly(Stage):
 
 
 class CspsPlyParams(Params):
-    filename: str = Field("csps.ply", pattern=r"^[\w.-]+\.ply$", description="file name under artifacts/")
+    filename: str = artifact_filename("csps.ply")
     part: int = Field(0, ge=0, description="row of the motions that maps every frame to the reference")
 
 
