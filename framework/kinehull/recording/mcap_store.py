@@ -75,11 +75,10 @@ class McapRecorder:
             )
         return self._channels[topic]
 
-    def write_artifact(self, node: str, port: str, artifact: Artifact, iteration: int | None = None) -> int:
-        """Write every record of ``artifact``; returns the bytes written (before compression)."""
+    def write_artifact(self, node: str, port: str, artifact: Artifact, iteration: int | None = None) -> None:
+        """Write every record of ``artifact`` on the output's channel."""
         topic = output_topic(node, port, iteration is not None)
         channel = self._channel(topic, artifact, {"node": node, "port": port})
-        written = 0
         for index, (meta, arrays) in enumerate(artifact.to_records()):
             envelope = {"record": index, "iteration": iteration, "meta": meta}
             # mcap only writes the buffer into its chunk, so the bytearray goes in without a copy.
@@ -87,8 +86,6 @@ class McapRecorder:
             now = time.time_ns()
             self._writer.add_message(channel, log_time=now, data=data, publish_time=now, sequence=self._seq)
             self._seq += 1
-            written += len(data)
-        return written
 
     def write_node(self, node: str, info: dict[str, Any]) -> int:
         """Write a node's record after its outputs; returns the file's size, which now ends on a
