@@ -456,7 +456,7 @@ def test_every_compression_reads_back_the_same_records(registry, toy_run, tmp_pa
 
 
 def test_a_folder_that_is_not_a_run_is_not_overwritten(registry, toy_pipeline_file, tmp_path):
-    from kinehull.runner import RunDirError
+    from kinehull.rundir import RunDirError
 
     mine = tmp_path / "project"
     (mine / "artifacts").mkdir(parents=True)

@@ -6,6 +6,7 @@ import argparse
 import os
 import subprocess
 import sys
+import traceback
 from pathlib import Path
 from typing import Literal, get_args
 
@@ -13,11 +14,13 @@ from kinehull import __version__
 from kinehull.executor import make_executor
 from kinehull.io.easymocap import CaptureError
 from kinehull.pipeline import Pipeline, PipelineError, load_pipeline
+from kinehull.recording.mcap_store import NotARecordingError
 from kinehull.recording.rrd_convert import mcap_to_rrd
 from kinehull.recording.writer import RecordingError
 from kinehull.registry import Registry, RegistryError, load_registry
 from kinehull.review import ReviewError, replay, review_text
-from kinehull.runner import RunDirError, RunError, run_pipeline
+from kinehull.rundir import RunDirError, check_rrd_target
+from kinehull.runner import RunError, explains_itself, run_pipeline
 from kinehull.stage import KINDS
 from kinehull.viewer import has_display, view_command, viewer_env
 
@@ -126,7 +129,15 @@ def cmd_rrd(args: argparse.Namespace, registry: Registry) -> int:
     if not mcap.is_file():
         raise ReviewError(f"{mcap}: no kinehull recording here")
     out = Path(args.out) if args.out else run / "run.rrd"
-    for text in mcap_to_rrd(mcap, out):
+    check_rrd_target(run, out)
+    # Written aside and moved into place, so a failure never leaves half a file where a good one was.
+    partial = out.with_name(f".{out.name}.partial")
+    try:
+        problems = mcap_to_rrd(mcap, partial)
+        partial.replace(out)
+    finally:
+        partial.unlink(missing_ok=True)
+    for text in problems:
         print(f"warning: not drawn: {text}", file=sys.stderr)
     print(f"{out} rebuilt from {mcap}")
     return 0
@@ -147,9 +158,14 @@ def cmd_view(args: argparse.Namespace, registry: Registry) -> int:
             f"or open {rrd} with a rerun viewer elsewhere: rerun {rrd}"
         )
     try:
-        return subprocess.call(cmd, env=viewer_env())
+        code = subprocess.call(cmd, env=viewer_env())
     except KeyboardInterrupt:
         return 0
+    except OSError as exc:
+        raise ReviewError(f"could not start the rerun viewer ({' '.join(cmd[:3])}): {exc}") from None
+    if code != 0:
+        print(f"kinehull: the rerun viewer exited with status {code}", file=sys.stderr)
+    return code
 
 
 def cmd_demo(args: argparse.Namespace, registry: Registry) -> int:
@@ -168,6 +184,7 @@ def build_parser(registry: Registry) -> argparse.ArgumentParser:
         prog="kinehull", description="Shape, kinematics and motion from multi-camera silhouettes."
     )
     parser.add_argument("--version", action="version", version=f"kinehull {__version__}")
+    parser.add_argument("--debug", action="store_true", help="show the Python traceback of every error")
     sub = parser.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("plugins", help="list every registered stage variant with its ports and parameters")
@@ -212,7 +229,39 @@ def build_parser(registry: Registry) -> argparse.ArgumentParser:
     return parser
 
 
+#: Errors that explain a bad input (file, parameter, folder): one line, never a traceback.
+INPUT_ERRORS = (PipelineError, RegistryError, ReviewError, CaptureError, RunDirError, NotARecordingError)
+
+
+def _notes(exc: BaseException) -> str:
+    return "".join(f"\n  {note}" for note in getattr(exc, "__notes__", ()))
+
+
+def _report(exc: BaseException) -> int:
+    """Print what went wrong, as the user needs it; returns the exit status."""
+    if isinstance(exc, INPUT_ERRORS):
+        print(f"kinehull: error: {exc}{_notes(exc)}", file=sys.stderr)
+        return 2
+    if isinstance(exc, RunError | RecordingError):
+        print(f"kinehull: error: {exc}{_notes(exc)}", file=sys.stderr)
+        cause = exc.__cause__
+        if isinstance(exc, RunError) and cause is not None and not explains_itself(cause):
+            print("the stage's traceback (an unexpected error: please report it):", file=sys.stderr)
+            traceback.print_exception(cause, file=sys.stderr)
+        return 1
+    if isinstance(exc, KeyboardInterrupt):
+        print(f"kinehull: interrupted; what finished is recorded{_notes(exc)}", file=sys.stderr)
+        return 130
+    print(
+        f"kinehull: internal error: {type(exc).__name__}: {exc} (a bug: please report it with this traceback)",
+        file=sys.stderr,
+    )
+    traceback.print_exception(exc, file=sys.stderr)
+    return 3
+
+
 def main(argv: list[str] | None = None) -> int:
+    debug = "--debug" in (sys.argv[1:] if argv is None else argv)
     try:
         registry = load_registry()
         args = build_parser(registry).parse_args(argv)
@@ -224,20 +273,13 @@ def main(argv: list[str] | None = None) -> int:
             code = int(args.func(args))
         sys.stdout.flush()  # a reader that went away shows here, in the handler below, not at exit
         return code
-    except (PipelineError, RegistryError, ReviewError, CaptureError, RunDirError) as exc:
-        print(f"kinehull: error: {exc}", file=sys.stderr)
-        return 2
-    except (RunError, RecordingError) as exc:
-        print(
-            f"kinehull: error: {exc}\n(the recording up to the failure is kept; see kinehull review)", file=sys.stderr
-        )
-        return 1
-    except KeyboardInterrupt:
-        print("kinehull: interrupted; what finished is recorded", file=sys.stderr)
-        return 130
     except BrokenPipeError:  # output piped into `head` and the like, which stopped reading
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # no second error at exit
         return 0
+    except (Exception, KeyboardInterrupt) as exc:
+        if debug:
+            raise
+        return _report(exc)
 
 
 if __name__ == "__main__":

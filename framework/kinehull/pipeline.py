@@ -128,10 +128,18 @@ def _toml_value(v: Any) -> str:
 def read_pipeline_file(path: Path) -> dict[str, Any]:
     """Raw TOML content of a pipeline file."""
     path = Path(path)
+    if path.is_dir():
+        raise PipelineError(f"{path}: is a folder, not a pipeline file")
     if not path.is_file():
         raise PipelineError(f"{path}: pipeline file not found")
     try:
-        return tomllib.loads(path.read_text())
+        text = path.read_text(encoding="utf-8")
+    except UnicodeDecodeError:
+        raise PipelineError(f"{path}: not a text file (a pipeline file is TOML, UTF-8)") from None
+    except OSError as exc:
+        raise PipelineError(f"{path}: cannot read the pipeline file ({exc.strerror or exc})") from None
+    try:
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise PipelineError(f"{path}: not valid TOML: {exc}") from None
 
@@ -199,7 +207,7 @@ def replace_source(raw: dict[str, Any], data_dir: Path) -> str:
     return sources[0]
 
 
-def _format_validation(err: ValidationError) -> str:
+def format_validation(err: ValidationError) -> str:
     parts = []
     for e in err.errors():
         loc = ".".join(str(x) for x in e["loc"]) or "(root)"
@@ -214,7 +222,7 @@ def validate_params(stage: type[Stage], params: dict[str, Any], where: str, regi
     try:
         model = stage.Params.model_validate(params)
     except ValidationError as err:
-        raise PipelineError(f"{where} ({stage.key()}): {_format_validation(err)}") from None
+        raise PipelineError(f"{where} ({stage.key()}): {format_validation(err)}") from None
     for field_name, kind in stage.slots.items():
         slot = getattr(model, field_name)
         if not isinstance(slot, Slot):

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import json
 import platform
-import shutil
 import time
+import traceback
 import uuid
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -13,16 +13,24 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
+from pydantic import ValidationError
+
 from kinehull.artifacts import Artifact
+from kinehull.errors import InputError
 from kinehull.executor import Executor, SequentialExecutor
 from kinehull.pipeline import Node, Pipeline
 from kinehull.progress import Progress
 from kinehull.recording.writer import RecordingError, RunRecorder
 from kinehull.registry import Registry, package_versions
-from kinehull.stage import Context, Slot, Stage
+from kinehull.rundir import claim_run_dir
+from kinehull.stage import Context, Slot, Stage, StageError
 from kinehull.threads import run_limits
 
-RUN_FILES = ("run.mcap", "run.rrd", "pipeline.toml", "artifacts")
+
+def explains_itself(exc: BaseException) -> bool:
+    """Whether a stage's exception explains a problem of the input or the data (its message is
+    enough), as opposed to an unexpected error whose traceback a developer needs."""
+    return isinstance(exc, StageError | InputError | ValidationError | FileNotFoundError | PermissionError)
 
 
 class RunError(RuntimeError):
@@ -73,28 +81,6 @@ def _peak_memory_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
 
-class RunDirError(ValueError):
-    """The output folder cannot take a run (it holds other files)."""
-
-
-def prepare_run_dir(out_dir: Path) -> None:
-    """Create ``out_dir``, replacing the files of an earlier run there and nothing else.
-
-    A non-empty folder that holds no earlier run (no ``run.mcap``) is refused: its ``artifacts/``
-    could be someone's own files.
-    """
-    if out_dir.is_dir() and any(out_dir.iterdir()) and not (out_dir / "run.mcap").is_file():
-        raise RunDirError(f"{out_dir}: not empty and not a kinehull run directory; choose a new --out")
-    out_dir.mkdir(parents=True, exist_ok=True)
-    for name in RUN_FILES:
-        p = out_dir / name
-        if p.is_dir():
-            shutil.rmtree(p)
-        elif p.exists():
-            p.unlink()
-    (out_dir / "artifacts").mkdir()
-
-
 def run_pipeline(
     pipeline: Pipeline,
     out_dir: Path,
@@ -117,71 +103,72 @@ def run_pipeline(
     executor = executor or SequentialExecutor()
     progress = progress or Progress()
     preloaded = preloaded or {}
-    prepare_run_dir(out_dir)
-    toml_text = pipeline.to_toml()
-    (out_dir / "pipeline.toml").write_text(toml_text)
-    run_id = str(uuid.uuid4())
-    run_meta = {
-        "run_id": run_id,
-        "pipeline": pipeline.info.name,
-        "pipeline_toml": toml_text,
-        "started": datetime.now(UTC).isoformat(timespec="seconds"),
-        "python": platform.python_version(),
-        "platform": platform.platform(),
-        "packages": json.dumps(package_versions()),
-        "plugins": json.dumps(registry.distributions()),
-        "replayed_from": replayed_from or "",
-    }
-    recorder = RunRecorder(out_dir, run_meta, compression)
+    with claim_run_dir(out_dir, log) as rundir:
+        target = rundir.path
+        toml_text = pipeline.to_toml()
+        (target / "pipeline.toml").write_text(toml_text)
+        run_id = str(uuid.uuid4())
+        run_meta = {
+            "run_id": run_id,
+            "pipeline": pipeline.info.name,
+            "pipeline_toml": toml_text,
+            "started": datetime.now(UTC).isoformat(timespec="seconds"),
+            "python": platform.python_version(),
+            "platform": platform.platform(),
+            "packages": json.dumps(package_versions()),
+            "plugins": json.dumps(registry.distributions()),
+            "replayed_from": replayed_from or "",
+        }
+        recorder = RunRecorder(target, run_meta, compression)
 
-    def record_iteration(node: str, iteration: int, outputs: dict[str, Artifact]) -> None:
-        recorder.outputs(node, dict(outputs), iteration)
+        def record_iteration(node: str, iteration: int, outputs: dict[str, Artifact]) -> None:
+            recorder.outputs(node, dict(outputs), iteration)
 
-    def make_stage(kind: str, slot: Slot) -> Stage:
-        stage = registry.get(kind, slot.plugin)
-        return stage(stage.Params.model_validate(slot.params))
+        def make_stage(kind: str, slot: Slot) -> Stage:
+            stage = registry.get(kind, slot.plugin)
+            return stage(stage.Params.model_validate(slot.params))
 
-    results: dict[str, NodeResult] = {}
-    status = "ok"
-    with run_limits():  # one core stays free for the recorders
-        try:
-            for name in pipeline.order:
-                node = pipeline.nodes[name]
-                inputs = {port: results[src].outputs[out] for port, (src, out) in node.inputs.items()}
-                if name in preloaded:
-                    result = NodeResult("replayed", outputs=preloaded[name], summaries=_summaries(preloaded[name]))
-                    log(f"{node.label}: loaded from {replayed_from}")
-                else:
-                    log(f"{node.label}: running")
-                    ctx = Context(
-                        name,
-                        out_dir / "artifacts",
-                        executor.map,
-                        progress,
-                        record_iteration,
-                        make_stage,
-                        pipeline.info.seed,
-                    )
-                    result = _run_stage(node, ctx, inputs, executor, recorder)
-                    log(f"  done in {result.wall_s:.2f} s (peak {result.peak_mb:.0f} MB)")
-                summaries = result.summaries
-                recorder.outputs(name, result.outputs)
-                recorder.node(name, _node_info(node, result, summaries))
-                results[name] = result
-                for port, text in summaries.items():
-                    log(f"  {port}: {text}")
-        except KeyboardInterrupt:
-            status = "interrupted"
-            raise
-        except (RunError, RecordingError):
-            status = "failed"
-            raise
-        finally:
-            for name, seconds in recorder.close(status).items():
-                if name in results:
-                    results[name].record_s = seconds
-            for text in recorder.warnings:
-                log(f"warning: run.rrd: {text}")
+        results: dict[str, NodeResult] = {}
+        status = "ok"
+        with run_limits():  # one core stays free for the recorders
+            try:
+                for name in pipeline.order:
+                    node = pipeline.nodes[name]
+                    inputs = {port: results[src].outputs[out] for port, (src, out) in node.inputs.items()}
+                    if name in preloaded:
+                        result = NodeResult("replayed", outputs=preloaded[name], summaries=_summaries(preloaded[name]))
+                        log(f"{node.label}: loaded from {replayed_from}")
+                    else:
+                        log(f"{node.label}: running")
+                        ctx = Context(
+                            name,
+                            target / "artifacts",
+                            executor.map,
+                            progress,
+                            record_iteration,
+                            make_stage,
+                            pipeline.info.seed,
+                        )
+                        result = _run_stage(node, ctx, inputs, executor, recorder)
+                        log(f"  done in {result.wall_s:.2f} s (peak {result.peak_mb:.0f} MB)")
+                    summaries = result.summaries
+                    recorder.outputs(name, result.outputs)
+                    recorder.node(name, _node_info(node, result, summaries))
+                    results[name] = result
+                    for port, text in summaries.items():
+                        log(f"  {port}: {text}")
+            except KeyboardInterrupt:
+                status = "interrupted"
+                raise
+            except (RunError, RecordingError):
+                status = "failed"
+                raise
+            finally:
+                for name, seconds in recorder.close(status).items():
+                    if name in results:
+                        results[name].record_s = seconds
+                for text in recorder.warnings:
+                    log(f"warning: run.rrd: {text}")
     return RunResult(out_dir, results)
 
 
@@ -202,6 +189,9 @@ def _run_stage(
             if art is not None:
                 art.prepare(executor.map)
         summaries = _summaries(outputs)
+        for port, art in outputs.items():
+            if art is not None:
+                ctx.warnings += [f"output {port!r}: {text}" for text in art.check()]
     except BaseException as exc:
         wall = time.perf_counter() - t0
         interrupted = isinstance(exc, KeyboardInterrupt)
@@ -214,6 +204,7 @@ def _run_stage(
                 "status": "interrupted" if interrupted else "failed",
                 "wall_s": wall,
                 "error": f"{type(exc).__name__}: {exc}",
+                **({} if explains_itself(exc) else {"traceback": "".join(traceback.format_exception(exc))}),
             },
         )
         if interrupted:

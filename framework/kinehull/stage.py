@@ -34,9 +34,10 @@ KINDS: dict[str, str] = {
 
 
 class Params(BaseModel):
-    """Base of every stage's parameters: unknown fields are errors, values are validated on assignment."""
+    """Base of every stage's parameters: unknown fields are errors, values are validated on
+    assignment, and NaN or infinity is never a valid number."""
 
-    model_config = ConfigDict(extra="forbid", validate_assignment=True, frozen=True)
+    model_config = ConfigDict(extra="forbid", validate_assignment=True, frozen=True, allow_inf_nan=False)
 
 
 class NoParams(Params):

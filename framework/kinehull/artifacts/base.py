@@ -45,6 +45,11 @@ class Artifact:
     def log_rerun(self, rec: rr.RecordingStream, path: str) -> None:
         """Log into ``rec`` under entity ``path``; the default logs nothing."""
 
+    def check(self) -> list[str]:
+        """What looks implausible in this result (an empty hull, a frame without points); each
+        line becomes a warning in the producing node's record. The default finds nothing."""
+        return []
+
     def prepare(self, map_fn: Any) -> None:
         """Materialise lazy content inside the producing stage's timing (default: nothing).
 

@@ -11,6 +11,9 @@ import rerun as rr
 from kinehull.artifacts.base import Artifact
 from kinehull.artifacts.codec import Record
 
+#: A hull filling this much of its grid is implausible: the silhouettes carved (almost) nothing.
+FULL_FRACTION = 0.9
+
 
 @dataclass(frozen=True, eq=False)
 class VoxelHull(Artifact):
@@ -68,6 +71,17 @@ class VoxelHull(Artifact):
             f"{int(self.occupancy.sum())} voxels of {nx}x{ny}x{nz} at {self.voxel_size * 1000:.1f} mm, "
             f"{self.volume * 1000:.2f} L"
         )
+
+    def check(self) -> list[str]:
+        occupied = int(self.occupancy.sum())
+        if occupied == 0:
+            return ["the hull is empty: no voxel lies inside every silhouette (check bounds, calibration and masks)"]
+        if occupied >= FULL_FRACTION * self.occupancy.size:
+            return [
+                f"the hull fills {occupied / self.occupancy.size:.0%} of its bounding box: the silhouettes "
+                "carve almost nothing (inverted masks, or bounds inside the object?)"
+            ]
+        return []
 
     def log_rerun(self, rec: rr.RecordingStream, path: str) -> None:
         centres = self.centres(self.surface_voxels())

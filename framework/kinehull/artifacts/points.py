@@ -11,6 +11,7 @@ import numpy as np
 import rerun as rr
 
 from kinehull.artifacts.base import Artifact
+from kinehull.artifacts.checks import jumps
 from kinehull.artifacts.codec import Record
 
 #: Per-frame fields, their dtypes and trailing shapes (``C`` is the camera count).
@@ -94,6 +95,9 @@ class SurfacePoints(Artifact):
             f"{sum(c)} surface points over {len(c)} frames ({min(c)}-{max(c)} per frame), "
             f"{sum(len(f['segments']) for f in self.frames)} bounding-edge segments"
         )
+
+    def check(self) -> list[str]:
+        return jumps(self.counts(), self.frame_names, "surface points")
 
     def log_rerun(self, rec: rr.RecordingStream, path: str) -> None:
         for k, f in enumerate(self.frames):

@@ -8,122 +8,256 @@ masks/<cam>/<frame>.png
 
 from __future__ import annotations
 
+import re
+from collections import Counter
+from collections.abc import Sequence
 from pathlib import Path
 
 import cv2
 import numpy as np
 
+from kinehull.errors import InputError
 from kinehull.geometry.camera import Camera
+from kinehull.io import silhouettes
+from kinehull.io.calibration_checks import camera_problems, rig_problems
+from kinehull.io.image_header import image_size
+from kinehull.io.silhouettes import MaskError, MaskReading
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
 
 
-class CaptureError(ValueError):
+class CaptureError(InputError):
     """A capture on disk is malformed; the message names the file, camera or frame."""
 
 
-def _read_matrix(fs: cv2.FileStorage, key: str, path: Path) -> np.ndarray:
+def _cv_message(exc: BaseException) -> str:
+    """The line and reason of an OpenCV parse error (``line 4: Incorrect indentation``), or ''."""
+    found = re.search(r"\((\d+)\): ([^']*)", str(exc.__cause__ or exc.__context__ or exc))
+    return f"line {found[1]}: {found[2].strip()}" if found else ""
+
+
+def _open(path: Path) -> cv2.FileStorage:
+    if not path.is_file():
+        raise CaptureError(f"{path}: file not found")
+    try:
+        fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
+    except (cv2.error, SystemError) as exc:  # OpenCV's parser raises SystemError wrapping cv2.error
+        raise CaptureError(f"{path}: not valid OpenCV YAML ({_cv_message(exc) or 'not YAML at all'})") from None
+    if not fs.isOpened():
+        raise CaptureError(f"{path}: not a readable OpenCV YAML file")
+    return fs
+
+
+def _read_matrix(fs: cv2.FileStorage, key: str, path: Path, size: int) -> np.ndarray:
+    """The numbers under ``key``, flattened; ``size`` of them or an error naming file and key."""
     node = fs.getNode(key)
     if node.empty():
         raise CaptureError(f"{path}: missing '{key}'")
-    mat = node.mat()
+    try:
+        mat = node.mat()
+    except cv2.error:
+        raise CaptureError(f"{path}: '{key}' is not a numeric matrix") from None
     if mat is None:
-        raise CaptureError(f"{path}: '{key}' is not a matrix")
-    return np.asarray(mat, dtype=np.float64)
+        raise CaptureError(f"{path}: '{key}' is not a matrix (an !!opencv-matrix with rows, cols, dt, data)")
+    values = np.asarray(mat, dtype=np.float64).ravel()
+    if values.size != size:
+        raise CaptureError(f"{path}: '{key}' has {values.size} numbers, expected {size}")
+    return values
 
 
 def _read_names(fs: cv2.FileStorage, path: Path) -> list[str]:
     node = fs.getNode("names")
     if node.empty() or not node.isSeq():
         raise CaptureError(f"{path}: missing the 'names' list of cameras")
-    return [node.at(i).string() or str(int(node.at(i).real())) for i in range(node.size())]
+    names = [node.at(i).string() or str(int(node.at(i).real())) for i in range(node.size())]
+    twice = sorted({n for n in names if names.count(n) > 1})
+    if twice:
+        raise CaptureError(f"{path}: camera(s) {', '.join(twice)} listed twice in 'names'")
+    if not names:
+        raise CaptureError(f"{path}: the 'names' list of cameras is empty")
+    return names
 
 
-def _open(path: Path) -> cv2.FileStorage:
-    if not path.is_file():
-        raise CaptureError(f"{path}: file not found")
-    fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
-    if not fs.isOpened():
-        raise CaptureError(f"{path}: not a readable OpenCV YAML file")
-    return fs
+#: OpenCV distortion terms kinehull models: k1 k2 p1 p2 k3.
+N_DIST = 5
+#: R_ (Rodrigues) and Rot_ (matrix) of one camera may differ by this much (radians).
+ROTATION_AGREEMENT = 1e-3
+
+
+def _read_distortion(fs: cv2.FileStorage, name: str, path: Path) -> np.ndarray:
+    node = fs.getNode(f"dist_{name}")
+    if node.empty():
+        return np.zeros(N_DIST)
+    try:
+        mat = node.mat()
+    except cv2.error:
+        raise CaptureError(f"{path}: 'dist_{name}' is not a numeric matrix") from None
+    if mat is None:
+        raise CaptureError(f"{path}: 'dist_{name}' is not a matrix")
+    dist = np.asarray(mat, dtype=np.float64).ravel()
+    if np.any(dist[N_DIST:] != 0):
+        raise CaptureError(
+            f"{path}: 'dist_{name}' has {dist.size} coefficients and the ones past k1 k2 p1 p2 k3 are not zero: "
+            "kinehull models only those five (the rational and thin-prism terms would be dropped)"
+        )
+    return np.concatenate([dist[:N_DIST], np.zeros(max(0, N_DIST - dist.size))])
+
+
+def _read_rotation(fs: cv2.FileStorage, name: str, path: Path) -> np.ndarray:
+    have_matrix, have_vector = not fs.getNode(f"Rot_{name}").empty(), not fs.getNode(f"R_{name}").empty()
+    if not have_matrix and not have_vector:
+        raise CaptureError(f"{path}: missing 'Rot_{name}' (3x3) or 'R_{name}' (Rodrigues 3x1) of camera {name!r}")
+    R = _read_matrix(fs, f"Rot_{name}", path, 9).reshape(3, 3) if have_matrix else None
+    r = _read_matrix(fs, f"R_{name}", path, 3) if have_vector else None
+    if r is not None and not np.all(np.isfinite(r)):
+        raise CaptureError(f"{path}: camera {name!r}: 'R_{name}' holds NaN or infinity")
+    if R is None:
+        assert r is not None
+        return cv2.Rodrigues(r)[0]
+    if r is not None and np.all(np.isfinite(R)):
+        angle = np.linalg.norm(cv2.Rodrigues(cv2.Rodrigues(r)[0].T @ R)[0])
+        if angle > ROTATION_AGREEMENT:
+            raise CaptureError(
+                f"{path}: camera {name!r} is given two ways that disagree: 'R_{name}' and 'Rot_{name}' "
+                f"differ by {np.degrees(angle):.3g} degrees"
+            )
+    return R
 
 
 def read_calibration(root: Path, image_sizes: dict[str, tuple[int, int]] | None = None) -> list[Camera]:
-    """Cameras from ``root/intri.yml`` and ``root/extri.yml``.
+    """Cameras from ``root/intri.yml`` and ``root/extri.yml``, checked (``calibration_checks``).
 
-    image_sizes: per camera ``(width, height)``; read from the first image of each camera if absent.
+    image_sizes: per camera ``(width, height)``; else the size most of the camera's images have.
+    Raises CaptureError naming the file, key and camera of the first problem found.
     """
     root = Path(root)
     intri_path, extri_path = root / "intri.yml", root / "extri.yml"
     intri, extri = _open(intri_path), _open(extri_path)
+    files = {"intrinsics": intri_path, "extrinsics": extri_path}
     names = _read_names(intri, intri_path)
     cameras = []
     for name in names:
-        K = _read_matrix(intri, f"K_{name}", intri_path)
-        dist_node = intri.getNode(f"dist_{name}")
-        dist = np.zeros(5) if dist_node.empty() else np.asarray(dist_node.mat(), dtype=np.float64).ravel()[:5]
-        if not extri.getNode(f"Rot_{name}").empty():
-            R = _read_matrix(extri, f"Rot_{name}", extri_path)
-        else:
-            R = cv2.Rodrigues(_read_matrix(extri, f"R_{name}", extri_path))[0]
-        T = _read_matrix(extri, f"T_{name}", extri_path).ravel()
-        if image_sizes is not None and name in image_sizes:
-            width, height = image_sizes[name]
-        else:
-            first = first_image(root, name)
-            img = cv2.imread(str(first), cv2.IMREAD_UNCHANGED)
-            if img is None:
-                raise CaptureError(f"{first}: unreadable image")
-            height, width = img.shape[:2]
-        try:
-            cameras.append(Camera(name, int(width), int(height), K, R, T, dist))
-        except ValueError as exc:
-            raise CaptureError(f"{root}: {exc}") from exc
+        K = _read_matrix(intri, f"K_{name}", intri_path, 9).reshape(3, 3)
+        dist = _read_distortion(intri, name, intri_path)
+        R = _read_rotation(extri, name, extri_path)
+        T = _read_matrix(extri, f"T_{name}", extri_path, 3)
+        width, height = image_sizes[name] if image_sizes and name in image_sizes else camera_size(root, name)
+        cam = Camera(name, int(width), int(height), K, R, T, dist)
+        for problem in camera_problems(cam):
+            raise CaptureError(f"{files[problem.part]}: {problem.text}")
+        cameras.append(cam)
+    for problem in rig_problems(cameras):
+        raise CaptureError(f"{files[problem.part]}: {problem.text}")
     return cameras
 
 
 def _image_files(folder: Path) -> dict[str, Path]:
-    return (
-        {p.stem: p for p in sorted(folder.iterdir()) if p.suffix.lower() in IMAGE_SUFFIXES} if folder.is_dir() else {}
-    )
+    """Frame name -> file in one camera's folder; a frame stored twice (``.png`` and ``.jpg``) is an error."""
+    if not folder.is_dir():
+        return {}
+    files: dict[str, Path] = {}
+    for p in sorted(folder.iterdir()):
+        if p.suffix.lower() not in IMAGE_SUFFIXES:
+            continue
+        if p.stem in files:
+            raise CaptureError(
+                f"{folder}: frame {p.stem!r} is stored twice ({files[p.stem].name} and {p.name}); keep one"
+            )
+        files[p.stem] = p
+    return files
 
 
-def first_image(root: Path, camera: str) -> Path:
+def camera_size(root: Path, camera: str) -> tuple[int, int]:
+    """(width, height) that most of the camera's images have (read from the file headers), so
+    that one odd file is blamed on its own rather than every other file being blamed for it."""
     files = _image_files(Path(root) / "images" / camera)
     if not files:
         raise CaptureError(f"{Path(root) / 'images' / camera}: camera {camera!r} has no images")
-    return next(iter(files.values()))
+    sizes = Counter(s for s in map(image_size, files.values()) if s is not None)
+    if sizes:
+        return sizes.most_common(1)[0][0]
+    first = next(iter(files.values()))
+    img = cv2.imread(str(first), cv2.IMREAD_UNCHANGED)
+    if img is None:
+        raise CaptureError(f"{first}: unreadable image")
+    return img.shape[1], img.shape[0]
+
+
+def check_file_sizes(root: Path, cameras: Sequence[Camera], frames: Sequence[str]) -> None:
+    """Every image and mask of ``frames`` has its camera's calibrated size (from the file headers;
+    files whose header cannot be read are checked when decoded). Raises CaptureError naming the
+    first files that differ."""
+    root = Path(root)
+    for cam in cameras:
+        for kind in ("images", "masks"):
+            files = _image_files(root / kind / cam.name)
+            odd = [
+                (files[f], size)
+                for f in frames
+                if f in files and (size := image_size(files[f])) is not None and size != (cam.width, cam.height)
+            ]
+            if odd:
+                shown = ", ".join(f"{p.name} ({w}x{h})" for p, (w, h) in odd[:3]) + (" ..." if len(odd) > 3 else "")
+                raise CaptureError(
+                    f"{root / kind / cam.name}: {len(odd)} file(s) differ from camera {cam.name!r}'s calibrated "
+                    f"{cam.width}x{cam.height}: {shown}"
+                )
+
+
+def _shown(frames: Sequence[str]) -> str:
+    return ", ".join(frames[:5]) + (" ..." if len(frames) > 5 else "")
 
 
 def list_frames(root: Path, cameras: list[str], skip_incomplete: bool = False) -> tuple[list[str], list[str]]:
     """Frame names present for every camera, in both images/ and masks/, sorted; and the frames
     skipped because some camera lacks them.
 
-    Without ``skip_incomplete``, raises CaptureError naming the camera and frames where one camera
-    lacks frames the others have.
+    The frames most cameras have are the capture's; a camera that lacks some of them is named,
+    and so is one whose frame names match none of the others' (files named differently).
+    Without ``skip_incomplete``, incomplete frames raise CaptureError naming the camera and frames.
     """
     root = Path(root)
     per_camera = {}
     for cam in cameras:
-        images = set(_image_files(root / "images" / cam))
-        masks = set(_image_files(root / "masks" / cam))
+        images = _image_files(root / "images" / cam)
+        masks = _image_files(root / "masks" / cam)
         if not images:
             raise CaptureError(f"{root / 'images' / cam}: camera {cam!r} has no images")
         if not masks:
             raise CaptureError(f"{root / 'masks' / cam}: camera {cam!r} has no masks")
-        per_camera[cam] = images & masks
-    union = set().union(*per_camera.values())
+        per_camera[cam] = set(images) & set(masks)
+        if not per_camera[cam]:
+            raise CaptureError(
+                f"{root}: camera {cam!r} has no frame with both an image and a mask "
+                f"(images e.g. {_shown(sorted(images))}; masks e.g. {_shown(sorted(masks))})"
+            )
+    counts = Counter(f for frames in per_camera.values() for f in frames)
+    usual = {f for f, n in counts.items() if 2 * n > len(cameras)} or set(counts)
+    if len(cameras) > 2:
+        for cam, frames in per_camera.items():
+            others = set().union(*(f for c, f in per_camera.items() if c != cam))
+            if not frames & others and others & usual:
+                raise CaptureError(
+                    f"{root}: camera {cam!r}'s frame names ({_shown(sorted(frames))}) match none of the "
+                    f"other cameras' ({_shown(sorted(usual))}): its files are named differently"
+                )
     complete = set.intersection(*per_camera.values())
     if not skip_incomplete:
         for cam, frames in per_camera.items():
-            missing = sorted(union - frames)
+            missing = sorted(usual - frames)
             if missing:
-                shown = ", ".join(missing[:5]) + (" ..." if len(missing) > 5 else "")
                 raise CaptureError(
-                    f"{root}: camera {cam!r} lacks image or mask for frame(s) {shown} "
+                    f"{root}: camera {cam!r} lacks image or mask for frame(s) {_shown(missing)} "
                     "(the source's skip_incomplete = true drops such frames)"
                 )
-    return sorted(complete), sorted(union - complete)
+        stray = sorted(set(counts) - usual)
+        if stray:
+            having = sorted({c for c, frames in per_camera.items() if frames & set(stray)})
+            raise CaptureError(
+                f"{root}: frame(s) {_shown(stray)} exist only in camera(s) {', '.join(having)} "
+                "(the source's skip_incomplete = true drops such frames)"
+            )
+    return sorted(complete), sorted(set(counts) - complete)
 
 
 def frame_path(root: Path, kind: str, camera: str, frame: str) -> Path:
@@ -136,23 +270,33 @@ def frame_path(root: Path, kind: str, camera: str, frame: str) -> Path:
     raise CaptureError(f"{folder}: no {kind[:-1]} for frame {frame!r} of camera {camera!r}")
 
 
+def read_mask(root: Path, camera: Camera, frame: str) -> MaskReading:
+    """One camera's silhouette at one frame, read by the rule of ``kinehull.io.silhouettes``."""
+    path = frame_path(root, "masks", camera.name, frame)
+    try:
+        reading = silhouettes.read_mask(path)
+    except MaskError as exc:
+        raise CaptureError(f"{path}: mask of camera {camera.name!r}, frame {frame!r}: {exc}") from None
+    _check_shape(path, "mask", reading.silhouette.shape, camera)
+    return reading
+
+
+def _check_shape(path: Path, label: str, shape: tuple[int, ...], camera: Camera) -> None:
+    if shape[:2] != (camera.height, camera.width):
+        raise CaptureError(
+            f"{path}: {label} is {shape[1]}x{shape[0]}, camera {camera.name!r} "
+            f"is calibrated for {camera.width}x{camera.height}"
+        )
+
+
 def read_view(root: Path, camera: Camera, frame: str) -> tuple[np.ndarray, np.ndarray]:
     """Colour image (H, W, 3) uint8 RGB and silhouette (H, W) bool of one camera at one frame."""
     img_path = frame_path(root, "images", camera.name, frame)
-    mask_path = frame_path(root, "masks", camera.name, frame)
     img = cv2.imread(str(img_path), cv2.IMREAD_COLOR)
     if img is None:
-        raise CaptureError(f"{img_path}: unreadable image")
-    mask = cv2.imread(str(mask_path), cv2.IMREAD_GRAYSCALE)
-    if mask is None:
-        raise CaptureError(f"{mask_path}: unreadable mask")
-    for label, arr, path in (("image", img, img_path), ("mask", mask, mask_path)):
-        if arr.shape[:2] != (camera.height, camera.width):
-            raise CaptureError(
-                f"{path}: {label} is {arr.shape[1]}x{arr.shape[0]}, camera {camera.name!r} "
-                f"is calibrated for {camera.width}x{camera.height}"
-            )
-    return cv2.cvtColor(img, cv2.COLOR_BGR2RGB), mask > 127
+        raise CaptureError(f"{img_path}: unreadable image (camera {camera.name!r}, frame {frame!r})")
+    _check_shape(img_path, "image", img.shape, camera)
+    return cv2.cvtColor(img, cv2.COLOR_BGR2RGB), read_mask(root, camera, frame).silhouette
 
 
 def write_calibration(root: Path, cameras: list[Camera]) -> None:

@@ -40,6 +40,10 @@ def output_topic(node: str, port: str, iterations: bool = False) -> str:
     return f"/{node}/iterations/{port}" if iterations else f"/{node}/{port}"
 
 
+class NotARecordingError(ValueError):
+    """A file that is not a kinehull MCAP recording at all (empty, another format)."""
+
+
 class McapRecorder:
     """Writes artifacts and run/node records into ``path``, flushing after every node."""
 

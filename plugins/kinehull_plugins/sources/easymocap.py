@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -10,6 +11,7 @@ import numpy as np
 from pydantic import Field
 
 from kinehull.artifacts import CameraRig, FrameViews, GroundTruth, MultiViewSequence
+from kinehull.geometry.camera import Camera
 from kinehull.io import easymocap
 from kinehull.stage import Context, Params, Port, Stage
 
@@ -35,10 +37,15 @@ def read_ground_truth(root: Path) -> GroundTruth | None:
         return None
     try:
         meta = json.loads(meta_path.read_text())
+    except (ValueError, OSError) as exc:
+        raise easymocap.CaptureError(f"{meta_path}: unreadable ground truth: {exc}") from None
+    try:
         with np.load(npz_path, allow_pickle=False) as npz:
             arrays = {k: npz[k] for k in npz.files}
-    except (ValueError, OSError) as exc:
-        raise easymocap.CaptureError(f"{folder}: unreadable ground truth: {exc}") from None
+    except Exception as exc:  # a cut or corrupt .npz raises zipfile, zlib, EOF and value errors alike
+        raise easymocap.CaptureError(f"{npz_path}: unreadable ground truth ({type(exc).__name__}: {exc})") from None
+    if not isinstance(meta, dict):
+        raise easymocap.CaptureError(f"{meta_path}: ground truth must be a JSON object")
     return GroundTruth(meta, arrays)
 
 
@@ -54,6 +61,29 @@ def select_frames(gt: GroundTruth, frames: list[str], where: Path) -> GroundTrut
     per_frame = set(gt.meta.get("per_frame_arrays", []))
     arrays = {k: v[index] if k in per_frame else v for k, v in gt.arrays.items()}
     return GroundTruth({**gt.meta, "frames": list(frames)}, arrays)
+
+
+def first_frame_notes(root: Path, cameras: Sequence[Camera], frame: str) -> list[str]:
+    """What a user should know about the capture before the stages run: fewer than two cameras,
+    masks read by a rule other than plain 0/255 grey, silhouettes touching every border (the
+    first frame is read here; every later mask is checked as it is loaded)."""
+    notes = []
+    if len(cameras) < 2:
+        notes.append(f"only {len(cameras)} camera: a visual hull from one view is its viewing cone, not a shape")
+    for cam in cameras:
+        reading = easymocap.read_mask(root, cam, frame)
+        if reading.rule != PLAIN_MASK:
+            notes.append(f"camera {cam.name!r}: masks read as {reading.rule}")
+        if reading.touches_every_border:
+            notes.append(
+                f"camera {cam.name!r}, frame {frame!r}: the silhouette touches all four image borders "
+                "(an inverted mask, or a subject larger than the view?)"
+            )
+    return notes
+
+
+#: How a standard mask (0 background, 255 subject) is read: said for no camera.
+PLAIN_MASK = "grey, background 0, foreground 255"
 
 
 class EasyMocapParams(Params):
@@ -94,6 +124,9 @@ class EasyMocapSource(Stage):
         frames = frames[p.start : p.stop : p.step]
         if not frames:
             raise easymocap.CaptureError(f"{root}: no frames in the range start={p.start} stop={p.stop}")
+        easymocap.check_file_sizes(root, cameras, frames)
+        for note in first_frame_notes(root, cameras, frames[0]):
+            ctx.warn(note)
         loader = DiskFrames(root, rig, tuple(frames))
         gt = read_ground_truth(root)
         if gt is not None:

@@ -15,6 +15,7 @@ import cv2
 import numpy as np
 
 from kinehull.geometry.camera import Camera
+from kinehull.io.calibration_checks import camera_problems, rig_problems
 
 
 def read_par(path: str | Path) -> list[tuple[str, np.ndarray, np.ndarray, np.ndarray]]:
@@ -85,8 +86,13 @@ def read_middlebury(folder: str | Path) -> tuple[list[Camera], np.ndarray, np.nd
         if images and rgb.shape != images[0].shape:
             raise ValueError(f"{path}: image size {rgb.shape[:2]} differs from {images[0].shape[:2]}")
         h, w = rgb.shape[:2]
-        cameras.append(Camera(Path(name).stem, w, h, K, R, t))
+        cam = Camera(Path(name).stem, w, h, K, R, t)
+        for problem in camera_problems(cam):
+            raise ValueError(f"{pars[0]}: {problem.text}")
+        cameras.append(cam)
         images.append(rgb)
         masks.append(silhouette(rgb))
         usable.append(True if good is None else name in good)
+    for problem in rig_problems(cameras):
+        raise ValueError(f"{pars[0]}: {problem.text}")
     return cameras, np.stack(images), np.stack(masks), usable

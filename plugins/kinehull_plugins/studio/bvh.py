@@ -25,6 +25,8 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from kinehull.errors import InputError
+
 from .body import DOF_SLICES, HINGE_NAMES, JOINT_NAMES, ArticulatedHuman
 
 # BVH (Y up, facing +Z, left +X) -> kinehull world (Z up, facing +Y, left -X).
@@ -67,7 +69,7 @@ SEGMENTS = (
 )
 
 
-class BvhError(ValueError):
+class BvhError(InputError):
     """A BVH file is malformed; the message names the file and what is wrong."""
 
 
@@ -154,80 +156,177 @@ class BvhClip:
         return P
 
 
-def parse_bvh(path: str | Path) -> BvhClip:
-    """Read a BVH file: hierarchy (names, offsets, channel orders, end sites) and motion."""
-    path = Path(path)
-    tokens = path.read_text().split()
+CHANNEL_NAMES = {f"{axis}{kind}".lower() for axis in "XYZ" for kind in ("position", "rotation")}
+
+
+def _read_text(path: Path) -> str:
+    try:
+        return path.read_text(encoding="utf-8", errors="strict")
+    except UnicodeDecodeError:
+        try:
+            return path.read_text(encoding="latin-1")
+        except OSError as exc:
+            raise BvhError(f"{path}: cannot read ({exc.strerror or exc})") from None
+    except OSError as exc:
+        raise BvhError(f"{path}: cannot read ({exc.strerror or exc})") from None
+
+
+class _Tokens:
+    """The HIERARCHY's words with their line numbers, for errors that say where and what."""
+
+    def __init__(self, path: Path, lines: list[str]) -> None:
+        self.path = path
+        self.words = [(w, n) for n, line in enumerate(lines, 1) for w in line.split()]
+        self.i = 0
+        self.last_line = len(lines)
+
+    def error(self, text: str, line: int | None = None) -> BvhError:
+        where = line if line is not None else self.line
+        return BvhError(f"{self.path}: line {where}: {text}")
+
+    @property
+    def line(self) -> int:
+        return self.words[self.i][1] if self.i < len(self.words) else self.last_line
+
+    def peek(self) -> str | None:
+        return self.words[self.i][0] if self.i < len(self.words) else None
+
+    def take(self, what: str) -> str:
+        if self.i >= len(self.words):
+            raise self.error(f"file ends inside the HIERARCHY, expected {what}")
+        self.i += 1
+        return self.words[self.i - 1][0]
+
+    def number(self, what: str) -> float:
+        word = self.take(what)
+        try:
+            value = float(word)
+        except ValueError:
+            raise self.error(f"expected {what}, got {word!r}", self.words[self.i - 1][1]) from None
+        if not np.isfinite(value):
+            raise self.error(f"{what} is {word}", self.words[self.i - 1][1])
+        return value
+
+
+def _hierarchy(tok: _Tokens) -> tuple[list[BvhJoint], list[int]]:
+    """Joints (parents first) and each joint's first motion column, from the HIERARCHY words."""
     joints: list[BvhJoint] = []
     channel_start: list[int] = []
-    stack: list[int] = []
-    i, n_channels = 0, 0
-    pending_end = False
-
-    def need(k: int) -> list[str]:
-        if i + k > len(tokens):
-            raise BvhError(f"{path}: file ends inside the HIERARCHY")
-        return tokens[i : i + k]
-
-    if not tokens or tokens[0].upper() != "HIERARCHY":
-        raise BvhError(f"{path}: does not start with HIERARCHY")
-    i = 1
-    while i < len(tokens) and tokens[i].upper() != "MOTION":
-        tok = tokens[i]
-        up = tok.upper()
+    stack: list[int] = []  # open blocks: a joint's index, or -1 for an End Site
+    n_channels = 0
+    while (word := tok.peek()) is not None and word.upper() != "MOTION":
+        line = tok.line
+        up = tok.take("a keyword").upper()
         if up in ("ROOT", "JOINT"):
-            name = need(2)[1]
-            joints.append(BvhJoint(name, stack[-1] if stack else -1, np.zeros(3), []))
+            if (up == "ROOT") != (not stack):
+                raise tok.error("ROOT must come first, outside every block" if up == "ROOT" else "JOINT outside ROOT")
+            parent = next((s for s in reversed(stack) if s >= 0), -1)
+            joints.append(BvhJoint(tok.take("a joint name"), parent, np.zeros(3), []))
             channel_start.append(n_channels)
-            i += 2
+            if tok.take("'{'") != "{":
+                raise tok.error(f"expected '{{' after {up} {joints[-1].name}", line)
+            stack.append(len(joints) - 1)
         elif up == "END":
-            pending_end = True
-            i += 2  # "End Site"
-        elif tok == "{":
-            stack.append(-2 if pending_end else len(joints) - 1)
-            i += 1
-        elif tok == "}":
+            if tok.take("'Site'").upper() != "SITE" or tok.take("'{'") != "{":
+                raise tok.error("expected 'End Site {'", line)
+            stack.append(-1)
+        elif up == "}":
             if not stack:
-                raise BvhError(f"{path}: unbalanced braces in the HIERARCHY")
-            if stack.pop() == -2:
-                pending_end = False
-            i += 1
+                raise tok.error("'}' closes no block")
+            stack.pop()
         elif up == "OFFSET":
-            try:
-                off = np.array([float(v) for v in need(4)[1:]])
-            except ValueError as exc:
-                raise BvhError(f"{path}: bad OFFSET near token {i}") from exc
-            if pending_end:
-                parent = next(s for s in reversed(stack) if s >= 0)
-                joints[parent].end_site = off
+            if not stack:
+                raise tok.error("OFFSET outside a joint")
+            off = np.array([tok.number(f"OFFSET {axis}") for axis in "xyz"])
+            if stack[-1] < 0:
+                joints[next(s for s in reversed(stack) if s >= 0)].end_site = off
             else:
-                joints[-1].offset = off
-            i += 4
+                joints[stack[-1]].offset = off
         elif up == "CHANNELS":
-            k = int(need(2)[1])
-            joints[-1].channels = need(2 + k)[2:]
-            n_channels += k
-            i += 2 + k
+            if not stack or stack[-1] < 0:
+                raise tok.error("CHANNELS outside a joint")
+            count = tok.number("the channel count")
+            if count != int(count) or not 0 <= count <= 6:
+                raise tok.error(f"a joint has 0 to 6 channels, got {count:g}", line)
+            names = [tok.take("a channel name") for _ in range(int(count))]
+            unknown = [n for n in names if n.lower() not in CHANNEL_NAMES]
+            if unknown:
+                raise tok.error(f"unknown channel {unknown[0]!r} (expected Xposition .. Zrotation)", line)
+            joints[stack[-1]].channels = names
+            n_channels += len(names)
         else:
-            raise BvhError(f"{path}: unexpected token {tok!r} in the HIERARCHY")
+            raise tok.error(
+                f"unexpected {word!r} in the HIERARCHY (expected JOINT, End Site, OFFSET, CHANNELS or '}}')"
+            )
+    if stack:
+        raise tok.error(f"the HIERARCHY ends with {len(stack)} block(s) still open (a missing '}}')")
     if not joints:
-        raise BvhError(f"{path}: no joints")
-    # The stack holds joint indices; a JOINT's parent is the innermost open joint block.
+        raise tok.error("no joints in the HIERARCHY")
+    return joints, channel_start
+
+
+def _header_value(path: Path, lines: list[str], n: int, label: str) -> str:
+    """The value after ``label`` (``Frames:``, ``Frame Time:``) on line ``n`` (0-based)."""
+    text = lines[n].strip() if n < len(lines) else ""
+    key, _, value = text.partition(":")
+    if " ".join(key.lower().split()) != label.lower():
+        raise BvhError(f"{path}: line {n + 1}: expected '{label}: ...', got {text[:40]!r}")
+    return value.strip()
+
+
+def parse_bvh(path: str | Path) -> BvhClip:
+    """Read a BVH file: hierarchy (names, offsets, channel orders, end sites) and motion.
+
+    Raises BvhError naming the file, the line and what was expected there.
+    """
+    path = Path(path)
+    lines = _read_text(path).splitlines()
+    first = next((n for n, line in enumerate(lines) if line.strip()), None)
+    if first is None or lines[first].strip().upper() != "HIERARCHY":
+        raise BvhError(f"{path}: line {(first or 0) + 1}: a BVH file starts with HIERARCHY")
+    motion_at = next((n for n, line in enumerate(lines) if line.strip().upper() == "MOTION"), None)
+    if motion_at is None:
+        raise BvhError(f"{path}: line {len(lines)}: no MOTION section")
+    tokens = _Tokens(path, lines[:motion_at])
+    tokens.take("HIERARCHY")
+    joints, channel_start = _hierarchy(tokens)
+    n_channels = sum(len(j.channels) for j in joints)
+    frames_text = _header_value(path, lines, motion_at + 1, "Frames")
+    time_text = _header_value(path, lines, motion_at + 2, "Frame Time")
+    if not frames_text.isdigit():
+        raise BvhError(f"{path}: line {motion_at + 2}: Frames must be a whole number, got {frames_text!r}")
+    n_frames = int(frames_text)
+    frame_time = float(time_text) if _is_number(time_text) else float("nan")
+    if not (np.isfinite(frame_time) and frame_time > 0):
+        raise BvhError(
+            f"{path}: line {motion_at + 3}: Frame Time must be a positive number of seconds, got {time_text}"
+        )
+    if n_frames < 1:
+        raise BvhError(f"{path}: line {motion_at + 2}: Frames must be at least 1, got {n_frames}")
+    body = motion_at + 3
+    rows = [line.split() for line in lines[body : body + n_frames]]
+    for k, row in enumerate(rows):
+        if len(row) != n_channels:
+            raise BvhError(f"{path}: line {body + k + 1}: frame {k} has {len(row)} values, expected {n_channels}")
+    if len(rows) < n_frames:
+        raise BvhError(f"{path}: line {len(lines)}: 'Frames: {n_frames}', but the file holds {len(rows)} frames")
     try:
-        j = i + 1
-        if tokens[j].rstrip(":").lower() != "frames":
-            raise BvhError(f"{path}: expected 'Frames:' after MOTION")
-        n_frames = int(tokens[j + 1])
-        if tokens[j + 2].lower() != "frame" or tokens[j + 3].rstrip(":").lower() != "time":
-            raise BvhError(f"{path}: expected 'Frame Time:'")
-        frame_time = float(tokens[j + 4])
-        values = np.array(tokens[j + 5 :], dtype=np.float64)
-    except (IndexError, ValueError) as exc:
-        raise BvhError(f"{path}: malformed MOTION header: {exc}") from exc
-    if values.size < n_frames * n_channels:
-        raise BvhError(f"{path}: {values.size} motion values, expected {n_frames} x {n_channels}")
-    motion = values[: n_frames * n_channels].reshape(n_frames, n_channels)
+        motion = np.array(rows, dtype=np.float64).reshape(n_frames, n_channels)
+    except ValueError:
+        k = next(k for k, row in enumerate(rows) if not all(_is_number(v) for v in row))
+        raise BvhError(f"{path}: line {body + k + 1}: frame {k} holds a value that is not a number") from None
+    bad = np.flatnonzero(~np.isfinite(motion).all(axis=1))
+    if bad.size:
+        raise BvhError(f"{path}: line {body + bad[0] + 1}: frame {bad[0]} holds NaN or infinity")
     return BvhClip(joints, frame_time, motion, str(path), channel_start)
+
+
+def _is_number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
 
 
 def detect_convention(names: list[str]) -> str:

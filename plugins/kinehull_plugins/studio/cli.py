@@ -7,11 +7,16 @@
 from __future__ import annotations
 
 import argparse
+import shutil
 import sys
 import time
 from pathlib import Path
 
-from .body import BodyParams
+from pydantic import ValidationError
+
+from kinehull.pipeline import format_validation
+from kinehull.rundir import swap_in
+
 from .noise import NoiseParams
 
 # (flag, NoiseParams field, type, help)
@@ -47,7 +52,11 @@ def _configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--build", type=float, default=1.0, help="subject girth factor")
     p.add_argument("--distortion", type=float, default=None, help="radial k1 of every camera (default none)")
     p.add_argument("--light", choices=("lambert", "none"), default="lambert", help="shading: Lambertian or pure albedo")
-    p.add_argument("--force", action="store_true", help="write into a non-empty --out")
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="replace a non-empty --out (the new capture replaces it whole, once rendered)",
+    )
     g = p.add_argument_group("noise (all off by default)")
     for flag, name, typ, help_ in _NOISE_FLAGS:
         g.add_argument(
@@ -86,8 +95,9 @@ def spec_from_args(args: argparse.Namespace):
             "source_fps": args.source_fps,
             "light": args.light,
             "distortion": args.distortion,
-            "body": BodyParams(height=args.body_height, build=args.build, seed=args.body_seed),
-            "noise": NoiseParams(**{name: getattr(args, name) for _, name, _, _ in _NOISE_FLAGS}),
+            # Plain values, not dataclass instances: pydantic validates those (NaN refused), not instances.
+            "body": {"height": args.body_height, "build": args.build, "seed": args.body_seed},
+            "noise": {name: getattr(args, name) for _, name, _, _ in _NOISE_FLAGS},
         }
     ).spec()
 
@@ -97,11 +107,24 @@ def run_render(args: argparse.Namespace) -> int:
     from .capture import StudioCapture, write_dataset
 
     out: Path = args.out
-    if out.exists() and any(out.iterdir()) and not args.force:
-        print(f"studio render: {out} is not empty (use --force to write into it)", file=sys.stderr)
+    if out.exists() and not out.is_dir():
+        print(f"studio render: {out} is a file, not a folder", file=sys.stderr)
         return 2
+    if out.exists() and any(out.iterdir()):
+        if not (out / "intri.yml").is_file():
+            print(
+                f"studio render: {out} is not empty and holds no capture (intri.yml); choose a new --out",
+                file=sys.stderr,
+            )
+            return 2
+        if not args.force:
+            print(f"studio render: {out} holds a capture (use --force to replace it)", file=sys.stderr)
+            return 2
     try:
         capture = StudioCapture(spec_from_args(args))
+    except ValidationError as exc:
+        print(f"studio render: {format_validation(exc)}", file=sys.stderr)
+        return 2
     except (ValueError, OSError) as exc:
         print(f"studio render: {exc}", file=sys.stderr)
         return 2
@@ -114,7 +137,15 @@ def run_render(args: argparse.Namespace) -> int:
     def progress(k: int, n: int) -> None:
         print(f"  frame {k + 1}/{n} ({capture.frame_names[k]})  {time.perf_counter() - t0:.1f} s", flush=True)
 
-    write_dataset(capture, out, progress)
+    # Rendered beside the old capture and swapped in whole: no frames of an earlier one survive.
+    partial = out.with_name(out.name + ".partial")
+    try:
+        shutil.rmtree(partial, ignore_errors=True)
+        write_dataset(capture, partial, progress)
+        swap_in(partial, out)
+    except OSError as exc:
+        print(f"studio render: cannot write {out}: {exc}", file=sys.stderr)
+        return 2
     print(f"studio render: done in {time.perf_counter() - t0:.1f} s")
     return 0
 
