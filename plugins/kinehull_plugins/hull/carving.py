@@ -1,14 +1,19 @@
-"""Voxel visual hull: keep the voxels whose centre projects inside every silhouette."""
+"""Voxel visual hull: keep the voxels whose centre projects inside every silhouette.
+
+``sample_masks`` and ``silhouette_distance`` live in ``silhouette`` and are imported from here too.
+"""
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
 
 from kinehull.geometry.camera import Camera
+
+from .octree import SilhouetteTest, octree_carve
+from .silhouette import sample_masks, silhouette_distance
 
 _CHUNK = 1 << 20  # voxels projected at once: bounds memory at ~100 MB whatever the resolution
 
@@ -50,44 +55,6 @@ class Grid:
         return np.stack([self.origin - half, self.origin + (np.array(self.shape) - 1) * self.voxel_size + half])
 
 
-def sample_masks(
-    camera: Camera,
-    mask: np.ndarray,
-    points: np.ndarray,
-    outside: bool = False,
-    radius: float = 0.0,
-    distance: np.ndarray | None = None,
-    tolerance_px: float = 0.0,
-) -> np.ndarray:
-    """points: (N, 3) -> (N,) bool, True where the point projects onto a silhouette pixel.
-
-    mask: (H, W) bool. Points projecting outside the image (or behind the camera) get ``outside``.
-    radius > 0 (metres) keeps a point whose ball of that radius may touch the silhouette: its
-    projected radius (plus half a pixel of rounding) is compared with ``distance`` (pixels to the
-    silhouette, from ``silhouette_distance``), which makes carving conservative. tolerance_px > 0
-    also keeps points up to that many pixels outside the silhouette (noisy boundaries).
-    """
-    uv = np.rint(camera.project(points))
-    ok = camera.in_image(uv)
-    result = np.full(len(points), outside)
-    idx = uv[ok].astype(np.intp)
-    if radius > 0 or tolerance_px > 0:
-        if distance is None:
-            distance = silhouette_distance(mask)
-        allowed = np.full(len(idx), float(tolerance_px))
-        if radius > 0:
-            allowed += radius * camera.K[0, 0] / np.maximum(camera.depth(points[ok]), 1e-9) + 0.5
-        result[ok] = distance[idx[:, 1], idx[:, 0]] <= allowed
-    else:
-        result[ok] = mask[idx[:, 1], idx[:, 0]]
-    return result
-
-
-def silhouette_distance(mask: np.ndarray) -> np.ndarray:
-    """(H, W) float32 distance in pixels from each pixel to the nearest silhouette pixel (0 inside)."""
-    return cv2.distanceTransform((~mask).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
-
-
 def carve(
     cameras: Sequence[Camera],
     masks: Sequence[np.ndarray],
@@ -106,7 +73,33 @@ def carve(
     silhouettes: ``tolerance_px`` keeps voxels that many pixels outside a silhouette, and
     ``max_misses`` keeps voxels that fall outside at most that many silhouettes. ``distances``:
     the masks' ``silhouette_distance`` where the caller already has them.
+
+    Coarse to fine (see ``octree_carve``): the result equals ``carve_reference`` voxel for voxel.
     """
+    if len(cameras) != len(masks):
+        raise ValueError(f"{len(cameras)} cameras but {len(masks)} silhouettes")
+    radius = grid.voxel_size * np.sqrt(3) / 2 if conservative else 0.0
+    if distances is None and (conservative or tolerance_px > 0):
+        distances = [silhouette_distance(m) for m in masks]
+    dists = [None] * len(masks) if distances is None else distances
+    tests = [
+        SilhouetteTest(cam, np.asarray(m, dtype=bool), outside_keeps, radius, d, tolerance_px)
+        for cam, m, d in zip(cameras, masks, dists)
+    ]
+    return octree_carve(tests, grid.origin, grid.voxel_size, grid.shape, max_misses)
+
+
+def carve_reference(
+    cameras: Sequence[Camera],
+    masks: Sequence[np.ndarray],
+    grid: Grid,
+    outside_keeps: bool = False,
+    conservative: bool = False,
+    tolerance_px: float = 0.0,
+    max_misses: int = 0,
+    distances: Sequence[np.ndarray] | None = None,
+) -> np.ndarray:
+    """``carve`` by testing every voxel centre (the definition; tests compare ``carve`` with it)."""
     if len(cameras) != len(masks):
         raise ValueError(f"{len(cameras)} cameras but {len(masks)} silhouettes")
     radius = grid.voxel_size * np.sqrt(3) / 2 if conservative else 0.0

@@ -1,0 +1,46 @@
+"""One camera's silhouette test of points: the per-voxel definition that carving is built on."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from kinehull.geometry.camera import Camera
+
+
+def sample_masks(
+    camera: Camera,
+    mask: np.ndarray,
+    points: np.ndarray,
+    outside: bool = False,
+    radius: float = 0.0,
+    distance: np.ndarray | None = None,
+    tolerance_px: float = 0.0,
+) -> np.ndarray:
+    """points: (N, 3) -> (N,) bool, True where the point projects onto a silhouette pixel.
+
+    mask: (H, W) bool. Points projecting outside the image (or behind the camera) get ``outside``.
+    radius > 0 (metres) keeps a point whose ball of that radius may touch the silhouette: its
+    projected radius (plus half a pixel of rounding) is compared with ``distance`` (pixels to the
+    silhouette, from ``silhouette_distance``), which makes carving conservative. tolerance_px > 0
+    also keeps points up to that many pixels outside the silhouette (noisy boundaries).
+    """
+    uv = np.rint(camera.project(points))
+    ok = camera.in_image(uv)
+    result = np.full(len(points), outside)
+    idx = uv[ok].astype(np.intp)
+    if radius > 0 or tolerance_px > 0:
+        if distance is None:
+            distance = silhouette_distance(mask)
+        allowed = np.full(len(idx), float(tolerance_px))
+        if radius > 0:
+            allowed += radius * camera.K[0, 0] / np.maximum(camera.depth(points[ok]), 1e-9) + 0.5
+        result[ok] = distance[idx[:, 1], idx[:, 0]] <= allowed
+    else:
+        result[ok] = mask[idx[:, 1], idx[:, 0]]
+    return result
+
+
+def silhouette_distance(mask: np.ndarray) -> np.ndarray:
+    """(H, W) float32 distance in pixels from each pixel to the nearest silhouette pixel (0 inside)."""
+    return cv2.distanceTransform((~mask).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
