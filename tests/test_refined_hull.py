@@ -56,3 +56,20 @@ def test_allowed_misses_keep_the_shape_under_noisy_silhouettes():
     assert volume_iou(robust, truth) > single + 0.01  # measured 0.822 vs 0.796
     assert strict.sum() <= robust.sum() and strict.sum() <= tolerant.sum()
     assert np.all(robust >= strict) and np.all(tolerant >= strict)
+
+
+def test_refined_hull_equals_the_per_voxel_carve():
+    """The refined hull carves coarse to fine; with noisy silhouettes, tolerance and allowed misses
+    (counts that octree cells carry from parent to child) it still equals testing every voxel."""
+    from aligner_fixtures import frame, key
+
+    from kinehull_plugins.hull.carving import carve_reference
+
+    _, _, true, _, _, _ = turntable_run(6)
+    noisy = [frame(key(M), f"j{k}", jitter=True, seed=50 + k)[0] for k, M in enumerate(true)]
+    cams, masks = [f.cameras for f in noisy], [list(f.masks) for f in noisy]
+    virtual = [c for cs, M in zip(cams, true) for c in virtual_cameras(cs, M)]
+    flat = [m for ms in masks for m in ms]
+    for kw in ({}, {"max_misses": 3}, {"max_misses": 2, "tolerance_px": 1.0}):
+        occ, _ = refined_hull(cams, masks, true, grid=GRID, **kw)
+        assert np.array_equal(occ, carve_reference(virtual, flat, GRID, **kw)), kw

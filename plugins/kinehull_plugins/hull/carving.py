@@ -76,12 +76,8 @@ def carve(
 
     Coarse to fine (see ``octree_carve``): the result equals ``carve_reference`` voxel for voxel.
     """
-    if len(cameras) != len(masks):
-        raise ValueError(f"{len(cameras)} cameras but {len(masks)} silhouettes")
-    radius = grid.voxel_size * np.sqrt(3) / 2 if conservative else 0.0
-    if distances is None and (conservative or tolerance_px > 0):
-        distances = [silhouette_distance(m) for m in masks]
-    dists = [None] * len(masks) if distances is None else distances
+    radius = _ball_radius(cameras, masks, grid, conservative)
+    dists = [None] * len(masks) if distances is None else distances  # SilhouetteTest makes missing ones
     tests = [
         SilhouetteTest(cam, np.asarray(m, dtype=bool), outside_keeps, radius, d, tolerance_px)
         for cam, m, d in zip(cameras, masks, dists)
@@ -100,9 +96,7 @@ def carve_reference(
     distances: Sequence[np.ndarray] | None = None,
 ) -> np.ndarray:
     """``carve`` by testing every voxel centre (the definition; tests compare ``carve`` with it)."""
-    if len(cameras) != len(masks):
-        raise ValueError(f"{len(cameras)} cameras but {len(masks)} silhouettes")
-    radius = grid.voxel_size * np.sqrt(3) / 2 if conservative else 0.0
+    radius = _ball_radius(cameras, masks, grid, conservative)
     if distances is None and (conservative or tolerance_px > 0):
         distances = [silhouette_distance(m) for m in masks]
     total = int(np.prod(grid.shape))
@@ -113,6 +107,14 @@ def carve_reference(
             cameras, masks, grid.centres(start, stop), outside_keeps, radius, distances, tolerance_px, max_misses
         )
     return occupied.reshape(grid.shape)
+
+
+def _ball_radius(cameras: Sequence[Camera], masks: Sequence[np.ndarray], grid: Grid, conservative: bool) -> float:
+    """The radius of the ball around each voxel centre that carving tests (0: the centre only),
+    after checking that there is one silhouette per camera."""
+    if len(cameras) != len(masks):
+        raise ValueError(f"{len(cameras)} cameras but {len(masks)} silhouettes")
+    return grid.voxel_size * np.sqrt(3) / 2 if conservative else 0.0
 
 
 def inside_silhouettes(
