@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 
 from kinehull.geometry.camera import Camera
@@ -123,9 +124,8 @@ class PassTable:
 
     def __init__(self, passes: np.ndarray, outside: bool):
         h, w = passes.shape
-        padded = np.pad(np.asarray(passes, dtype=np.int32), 1, constant_values=int(outside))
-        self.sat = np.zeros((h + 3, w + 3), dtype=np.int32)
-        np.cumsum(np.cumsum(padded, axis=0), axis=1, out=self.sat[1:, 1:])
+        padded = cv2.copyMakeBorder(passes.astype(np.uint8), 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=int(outside))
+        self.sat = cv2.integral(padded, sdepth=cv2.CV_32S)  # (h + 3, w + 3), a zero first row and column
         self.width, self.height = w, h
 
     def count(self, u0, u1, v0, v1) -> tuple[np.ndarray, np.ndarray]:
