@@ -15,6 +15,9 @@ same run, interleaved with the new carve, medians of repeats:
 - ``carve_reference``: kinehull's per-voxel carve (the definition the fast carve must equal; the
   benchmark checks it does).
 
+Full runs also time the refined hull (25 frames x 8 cameras, max_misses=10) at 128^3 against the
+per-voxel carve of the same 200 views.
+
 Usage: .venv/bin/python benchmarks/bench_hull.py [--quick] [--profile]
 """
 
@@ -30,6 +33,7 @@ from collections.abc import Callable
 import numpy as np
 
 from kinehull_plugins.hull.carving import Grid, carve, carve_reference
+from kinehull_plugins.hull.refined import refined_hull, virtual_cameras
 from kinehull_plugins.studio.capture import StudioCapture, StudioSpec
 
 CUBE = np.array([[-1.2, -1.2, -0.1], [1.2, 1.2, 2.3]])  # 2.4 m, around the subject, inside the rig
@@ -41,6 +45,29 @@ def studio_frame():
     """(cameras, masks (8, 240, 320) bool) of frame 0 of the turntable capture."""
     cap = StudioCapture(StudioSpec(width=320, height=240, n_cameras=8, frames=2))
     return cap.true_cameras, cap.render_clean(0).masks
+
+
+def refined_row() -> dict:
+    """The refined hull of the 25-frame turntable (25 x 8 views carving the reference pose, true
+    root motions) at 128^3 around the subject, against the per-voxel carve of the same views."""
+    cap = StudioCapture(StudioSpec(width=320, height=240, n_cameras=8, frames=25))
+    root = cap.ground_truth()["part_poses"][:, 0]
+    poses = root @ np.linalg.inv(root[0])
+    masks = [list(cap.render_clean(k).masks) for k in range(len(poses))]
+    cams = [cap.true_cameras] * len(poses)
+    grid = Grid.from_bounds(np.array([[-0.6, -0.6, -0.05], [0.6, 0.6, 2.0]]), 128)
+    new_times, (occ, _) = timed(lambda: refined_hull(cams, masks, poses, grid=grid, max_misses=10), 3)
+    views = [v for c, M in zip(cams, poses) for v in virtual_cameras(c, M)]
+    ref_times, ref = timed(lambda: carve_reference(views, [m for ms in masks for m in ms], grid, max_misses=10), 1)
+    if not np.array_equal(occ, ref):
+        raise AssertionError("the refined hull differs from the per-voxel carve of its views")
+    t_new, t_ref = (
+        statistics.median(new_times + timed(lambda: refined_hull(cams, masks, poses, grid=grid, max_misses=10), 2)[0]),
+        ref_times[0],
+    )
+    return dict(stage="refined hull, 200 views", size="128^3", time_s=t_new, anchor=DENSE, anchor_time_s=t_ref) | {
+        "ratio": t_ref / t_new
+    }
 
 
 def open3d_carver(cams, masks) -> Callable[[Grid], object] | None:
@@ -130,6 +157,8 @@ def rows(quick: bool) -> list[dict]:
                 dict(stage="voxel hull, conservative", size=f"{res}^3", time_s=t_cons, anchor=OPEN3D, anchor_time_s=t)
                 | {"ratio": t / t_cons}
             )
+    if not quick:
+        out.append(refined_row())
     return out
 
 

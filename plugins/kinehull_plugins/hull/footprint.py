@@ -63,20 +63,13 @@ def box_pixels(camera: Camera, lo: np.ndarray, extent: float) -> BoxPixels:
     ul, uh = _affine_interval(K[0, 0], K[0, 1], K[0, 2], xl, xh, yl, yh)
     vl, vh = _affine_interval(K[1, 0], K[1, 1], K[1, 2], xl, xh, yl, yh)
     w, h = camera.width, camera.height
-
-    def bound(x: np.ndarray, top: int) -> np.ndarray:
-        # Everything beyond the image edge reads the same out-of-image value: clip to one pixel past it.
-        return np.clip(np.nan_to_num(np.rint(x), nan=-1.0), -1, top).astype(np.intp)
-
-    return BoxPixels(
-        bound(ul - _EPS_PX, w),
-        bound(uh + _EPS_PX, w),
-        bound(vl - _EPS_PX, h),
-        bound(vh + _EPS_PX, h),
-        zmin,
-        front,
-        zmax <= 0,
-    )
+    rect = np.rint(np.stack([ul - _EPS_PX, uh + _EPS_PX, vl - _EPS_PX, vh + _EPS_PX]))
+    # Everything beyond the image edge reads the same out-of-image value: clip to one pixel past it.
+    # A NaN (only from float overflow far off the image) widens the rectangle to the whole image.
+    edge = np.array([[-1], [w], [-1], [h]])
+    rect = np.clip(np.where(np.isnan(rect), edge, rect), -1, np.array([[w], [w], [h], [h]]))
+    u0, u1, v0, v1 = rect.astype(np.intp)
+    return BoxPixels(u0, u1, v0, v1, zmin, front, zmax <= 0)
 
 
 def _affine_interval(a: float, b: float, c: float, xl, xh, yl, yh) -> tuple[np.ndarray, np.ndarray]:
