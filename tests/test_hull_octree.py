@@ -69,6 +69,20 @@ def test_voxels_leaving_the_images_and_behind_the_cameras(pinhole):
         assert_same(cams, masks, Grid.from_bounds(box, 45), **kw)
 
 
+@pytest.mark.parametrize(
+    "box, resolution, kw",
+    [
+        ([[-0.5, -0.4, 0.9], [0.5, 0.4, 0.92]], 64, {}),  # two voxels thick
+        ([[-0.01, -0.01, 0.9], [0.01, 0.01, 0.92]], 1, {}),  # one voxel
+        (BOX, 30, {"max_misses": 7}),  # one camera short of keeping every voxel
+    ],
+)
+def test_degenerate_grids(pinhole, box, resolution, kw):
+    cams, masks = pinhole
+    grid = Grid.from_bounds(np.array(box), resolution)
+    assert np.array_equal(carve(cams, masks, grid, **kw), carve_reference(cams, masks, grid, **kw))
+
+
 def test_auto_bounds_unchanged(pinhole, monkeypatch):
     cams, masks = pinhole
     fast = auto_bounds(cams, masks)

@@ -40,7 +40,8 @@ def refined_hull(
     reference pose; if None, the box of the reference-frame hull (``auto_bounds`` over the frame
     whose pose is closest to the identity) at ``resolution`` voxels along its longest side.
     outside_keeps, tolerance_px, max_misses: as in ``carve`` (with hundreds of views, a noisy
-    boundary in a few of them would otherwise carve the true shape away).
+    boundary in a few of them would otherwise carve the true shape away). Carved coarse to fine
+    like ``carve``: octree cells carry their count of missed views down to their children.
     """
     poses = np.asarray(poses, dtype=np.float64)
     F = len(cameras_per_frame)
