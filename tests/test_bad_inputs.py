@@ -363,6 +363,10 @@ def test_bad_input(case: Case, good: Path, tmp_path: Path, capsys):
     after = checksums(tmp_path)
     changed = [f for f, h in before.items() if f in after and after[f] != h and not f.startswith("run/")]
     assert not changed, changed
+    if case.code == 1:  # a stage failed: its run is kept beside the earlier one, and review explains it
+        assert main(["review", fill["run"] + ".partial"]) == 0
+        table = capsys.readouterr().out
+        assert "failed" in table and re.search(case.says, table), table
     if case.code != 0:  # the earlier run is never touched by a failure
         assert {f: h for f, h in after.items() if f.startswith("run/")} == {
             f: h for f, h in before.items() if f.startswith("run/")

@@ -138,6 +138,8 @@ def claim_run_dir(out: Path, log: Callable[[str], None] = print) -> Iterator[Run
     into ``out``; on an exception the earlier run there (if any) is kept, and this one stays
     where it was written. Raises RunDirError naming the folder when it cannot take a run."""
     out = Path(out)
+    if not out.name:  # "." or "/": the folder's own name is needed for the files beside it
+        out = out.resolve()
     if out.parent != out and out.parent.exists() and not out.parent.is_dir():
         raise RunDirError(f"{out.parent}: is a file, so {out} cannot be a folder; choose another --out")
     try:
