@@ -11,7 +11,7 @@ from kinehull_plugins.csp import (
     sample_boundaries,
     sample_contours,
 )
-from kinehull_plugins.csp.bounding_edges import intersect_intervals
+from kinehull_plugins.csp.pairwise_reference import intersect_intervals
 from kinehull_plugins.studio import analytic as A
 
 

@@ -13,6 +13,9 @@ whose projection of X lies less than ``margin`` (1.5) px inside its silhouette i
 is a grazing view, whose pixel mixes background and far-apart surface points. During the search,
 visibility is evaluated once per edge segment, at its midpoint (an edge is short and lies on the hull
 surface, so its cameras rarely change along it), and then again at the chosen CSP for the output.
+
+The loops over points, cameras and test points run compiled (``kernels``), on one frame's cameras,
+silhouettes, distance transforms and images stacked once (``_Views``).
 """
 
 from __future__ import annotations
@@ -24,8 +27,9 @@ import cv2
 import numpy as np
 
 from kinehull.geometry.camera import Camera
+from kinehull_plugins.csp import kernels
 from kinehull_plugins.csp.bounding_edges import BoundingEdges, bounding_edges, check_inputs
-from kinehull_plugins.hull.carving import inside_silhouettes
+from kinehull_plugins.csp.stacks import CameraStack, PixelStack
 
 
 @dataclass(frozen=True)
@@ -73,20 +77,50 @@ class CSPArrays:
         )
 
 
-def sample_bilinear(image: np.ndarray, pixels: np.ndarray) -> np.ndarray:
-    """image: (H, W, 3) any dtype, pixels: (N, 2) float (x, y) -> (N, 3) float32, bilinear, edge-clamped."""
-    h, w = image.shape[:2]
-    x = np.clip(pixels[:, 0], 0, w - 1)
-    y = np.clip(pixels[:, 1], 0, h - 1)
-    x0 = np.minimum(np.floor(x).astype(np.intp), w - 2) if w > 1 else np.zeros(len(x), np.intp)
-    y0 = np.minimum(np.floor(y).astype(np.intp), h - 2) if h > 1 else np.zeros(len(y), np.intp)
-    fx = (x - x0)[:, None].astype(np.float32)
-    fy = (y - y0)[:, None].astype(np.float32)
-    x1, y1 = np.minimum(x0 + 1, w - 1), np.minimum(y0 + 1, h - 1)
-    im = image.astype(np.float32, copy=False)
-    top = im[y0, x0] * (1 - fx) + im[y0, x1] * fx
-    bot = im[y1, x0] * (1 - fx) + im[y1, x1] * fx
-    return top * (1 - fy) + bot * fy
+def silhouette_depth(mask: np.ndarray) -> np.ndarray:
+    """(H, W) float32 distance from each pixel to the nearest pixel outside mask (H, W) bool, 0 outside:
+    ``cv2.distanceTransform(mask, DIST_L2, 5)``, computed on the silhouette's bounding box only.
+
+    The same distances: the box is padded by 2 outside pixels (clipped to the image), and no step of the
+    5x5 chamfer mask (at most 2 pixels along an axis) can pass from the box to beyond that ring without
+    landing on it. OpenCV's float sums then differ by rounding only (< 1e-5 px at 30 px depth; far from
+    any 1.5 px margin, whose nearest chamfer sums are 1.4 and 2).
+    """
+    ys, xs = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
+    out = np.zeros(mask.shape, np.float32)
+    if len(ys) == 0:
+        return out
+    y0, y1 = max(ys[0] - 2, 0), min(ys[-1] + 3, mask.shape[0])
+    x0, x1 = max(xs[0] - 2, 0), min(xs[-1] + 3, mask.shape[1])
+    out[y0:y1, x0:x1] = cv2.distanceTransform(mask[y0:y1, x0:x1].astype(np.uint8), cv2.DIST_L2, 5)
+    return out
+
+
+@dataclass(frozen=True)
+class _Views:
+    """One frame in the kernels' form: cameras, silhouettes, their distance transforms (float32, laid out
+    like the masks; empty when no margin is asked for) and images (uint8 RGB, or empty)."""
+
+    cams: CameraStack
+    masks: PixelStack
+    distances: np.ndarray
+    images: PixelStack | None
+
+    @staticmethod
+    def of(
+        cameras: Sequence[Camera],
+        masks: Sequence[np.ndarray],
+        images: Sequence[np.ndarray] | None = None,
+        margin: float = 0.0,
+    ) -> _Views:
+        ms = [np.asarray(m, bool) for m in masks]
+        dt = np.concatenate([silhouette_depth(m).ravel() for m in ms]) if margin > 0 else np.zeros(0, np.float32)
+        return _Views(
+            CameraStack.of(cameras),
+            PixelStack.of(ms),
+            dt,
+            None if images is None else PixelStack.of(images, np.uint8),
+        )
 
 
 def footprint(cameras: Sequence[Camera], points: np.ndarray) -> np.ndarray:
@@ -117,36 +151,45 @@ def visibility(
     margin: a camera other than the source must also see X at least ``margin`` px inside its silhouette
     (distance transform): closer to the rim the view is grazing and its colour mixes in the background.
     """
-    points = np.asarray(points, np.float64)
-    n, C = len(points), len(cameras)
-    vis = np.zeros((n, C), bool)
+    views = _Views.of(cameras, masks, margin=margin)
+    return _visibility(views, cameras, points, box, source, n_tests, offset, outside_keeps, margin)
+
+
+def _visibility(
+    views: _Views,
+    cameras: Sequence[Camera],
+    points: np.ndarray,
+    box: np.ndarray,
+    source: np.ndarray | None,
+    n_tests: int,
+    offset: np.ndarray | float | None,
+    outside_keeps: bool,
+    margin: float,
+) -> np.ndarray:
+    """``visibility`` on a prepared frame."""
+    points = np.ascontiguousarray(points, np.float64)
+    n = len(points)
     if n == 0:
-        return vis
-    masks = [np.asarray(m, bool) for m in masks]
+        return np.zeros((0, len(cameras)), bool)
     s0 = 2.0 * footprint(cameras, points) if offset is None else np.broadcast_to(np.asarray(offset, float), (n,))
-    s0 = np.maximum(s0, 1e-6)
+    s0 = np.ascontiguousarray(np.maximum(s0, 1e-6))
     frac = np.linspace(0.0, 1.0, n_tests)
-    for c, cam in enumerate(cameras):  # loop over cameras; all points and tests at once
-        uv = cam.project(points)
-        seen = cam.in_image(uv)
-        if margin > 0:
-            dt = cv2.distanceTransform(masks[c].astype(np.uint8), cv2.DIST_L2, 5)
-            iuv = np.rint(uv[seen]).astype(np.intp)
-            seen[seen] = dt[iuv[:, 1], iuv[:, 0]] >= margin
-        u = cam.center - points
-        dist = np.linalg.norm(u, axis=1)
-        u = u / np.maximum(dist, 1e-12)[:, None]
-        # Distance at which the segment leaves the box (slab exit), and never beyond the camera.
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t_hi = np.where(u > 0, (box[1] - points) / u, np.where(u < 0, (box[0] - points) / u, np.inf))
-        s_exit = np.minimum(t_hi.min(axis=1), dist)
-        s_exit = np.maximum(s_exit, s0)
-        s = s0[:, None] * (s_exit / s0)[:, None] ** frac[None, :]  # (N, T) geometric spacing
-        idx = np.flatnonzero(seen)
-        if idx.size:
-            tests = points[idx, None, :] + s[idx, :, None] * u[idx, None, :]
-            blocked = inside_silhouettes(cameras, masks, tests.reshape(-1, 3), outside_keeps).reshape(len(idx), n_tests)
-            vis[idx, c] = ~blocked.any(axis=1)
+    m = views.masks
+    vis = kernels.visibility(
+        points,
+        s0,
+        np.asarray(box, np.float64),
+        frac,
+        float(margin),
+        views.cams.centre,
+        *views.cams.args(),
+        m.flat,
+        m.offset,
+        views.distances,
+        m.width,
+        m.height,
+        outside_keeps,
+    )
     if source is not None:
         src = np.asarray(source)
         has = src >= 0
@@ -164,31 +207,38 @@ def colour_stats(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Mean colour (N, 3) float32 and variance (N,) float32 over the visible cameras (inf below 2 cameras).
 
-    points: (N, 3); visible: (N, C) bool. source: (N,) camera index whose colour is read at the integer
-    pixel ``source_pixels`` (N, 2) (the inside boundary pixel: bilinear reads there would mix in background).
+    points: (N, 3); visible: (N, C) bool. Colours are read bilinearly (float32 weights, edge-clamped);
+    source: (N,) camera index whose colour is read at the integer pixel ``source_pixels`` (N, 2) (the
+    inside boundary pixel: bilinear reads there would mix in background).
     """
+    masks = [np.ones(np.asarray(im).shape[:2], bool) for im in images]
+    return _colour_stats(_Views.of(cameras, masks, images), points, visible, source, source_pixels)
+
+
+def _colour_stats(
+    views: _Views,
+    points: np.ndarray,
+    visible: np.ndarray,
+    source: np.ndarray | None = None,
+    source_pixels: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """``colour_stats`` on a prepared frame (with images)."""
+    assert views.images is not None
     n = len(points)
-    total = np.zeros((n, 3), np.float64)
-    total2 = np.zeros(n, np.float64)
-    for c, (cam, img) in enumerate(zip(cameras, images)):
-        vis_c = visible[:, c]
-        own = np.zeros(n, bool) if source is None else vis_c & (source == c)
-        idx = np.flatnonzero(vis_c & ~own)
-        cols = [sample_bilinear(img, cam.project(points[idx])).astype(np.float64)]
-        rows = [idx]
-        if own.any():
-            o = np.flatnonzero(own)
-            rows.append(o)
-            cols.append(np.asarray(img)[source_pixels[o, 1], source_pixels[o, 0]].astype(np.float64))
-        for r, col in zip(rows, cols):
-            total[r] += col
-            total2[r] += (col * col).sum(axis=1)
-    count = visible.sum(axis=1)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        mean = total / np.maximum(count, 1)[:, None]
-        var = total2 / np.maximum(count, 1) - (mean * mean).sum(axis=1)
-    var = np.where(count >= 2, np.maximum(var, 0.0), np.inf)
-    return mean.astype(np.float32), var.astype(np.float32)
+    src = np.full(n, -1, np.int64) if source is None else np.asarray(source, np.int64)
+    px = np.zeros((n, 2), np.int64) if source_pixels is None else np.asarray(source_pixels, np.int64)
+    im = views.images
+    return kernels.colour_stats(
+        np.ascontiguousarray(points, np.float64),
+        np.ascontiguousarray(visible, bool),
+        src,
+        px,
+        *views.cams.args(),
+        im.flat,
+        im.offset,
+        im.width,
+        im.height,
+    )
 
 
 def _hull_box(edges: BoundingEdges) -> np.ndarray:
@@ -233,6 +283,7 @@ def csps_from_edges(
     first_seg = np.searchsorted(seg_csp, np.arange(n_csp), side="left")
     last_seg = np.searchsorted(seg_csp, np.arange(n_csp), side="right") - 1
     box = _hull_box(edges)
+    views = _Views.of(cameras, masks, images, margin)
     o, d = edges.origins[rays], edges.directions[rays]
     src = edges.samples.camera[rays].astype(np.int64)
     src_px = edges.samples.inner[rays]
@@ -250,36 +301,48 @@ def csps_from_edges(
         + (0.5 * (edges.seg_start + edges.seg_end))[:, None] * edges.directions[edges.seg_ray]
     )
     seg_src = edges.samples.camera[edges.seg_ray].astype(np.int64)
-    seg_vis = visibility(cameras, masks, mids, box, seg_src, n_tests, outside_keeps=outside_keeps, margin=margin)
+    seg_vis = _visibility(views, cameras, mids, box, seg_src, n_tests, None, outside_keeps, margin)
 
-    def evaluate(csp: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        seg, lam = locate(csp, s)
-        pts = o[csp] + lam[:, None] * d[csp]
-        _, var = colour_stats(cameras, images, pts, seg_vis[seg], src[csp], src_px[csp])
-        return var, lam
+    def least_variance(arcs: np.ndarray) -> np.ndarray:
+        """(n_csp, K) arc positions per edge -> (n_csp,) arc position of least colour variance in each row."""
+        im = views.images
+        assert im is not None
+        pick = kernels.least_variance(
+            np.ascontiguousarray(arcs),
+            edge_off,
+            edge_len,
+            cum,
+            first_seg,
+            last_seg,
+            edges.seg_start,
+            seg_cum0,
+            seg_len,
+            seg_vis,
+            o,
+            d,
+            src,
+            src_px.astype(np.int64),
+            *views.cams.args(),
+            im.flat,
+            im.offset,
+            im.width,
+            im.height,
+        )
+        return arcs[np.arange(n_csp), pick]
 
     if select == "midpoint":
         best_s = 0.5 * edge_len
     else:
         n = max(1, samples_per_edge)
-        k = np.arange(n)
-        csp = np.repeat(np.arange(n_csp), n)
-        s = ((np.tile(k, n_csp) + 0.5) / n) * edge_len[csp]
-        var, _ = evaluate(csp, s)
-        pick = np.argmin(var.reshape(n_csp, n), axis=1)  # first minimum on ties (deterministic)
-        best_s = (pick + 0.5) / n * edge_len
+        best_s = least_variance(((np.arange(n) + 0.5) / n)[None, :] * edge_len[:, None])
         if refine > 0:
             h = edge_len / n
             off = np.linspace(-1.0, 1.0, refine + 2)[1:-1]  # excludes the coarse neighbours themselves
-            csp_r = np.repeat(np.arange(n_csp), refine + 1)
-            s_r = (best_s[:, None] + np.c_[np.zeros(n_csp), h[:, None] * off[None, :]]).ravel()
-            var_r, _ = evaluate(csp_r, s_r)
-            pick_r = np.argmin(var_r.reshape(n_csp, refine + 1), axis=1)
-            best_s = s_r.reshape(n_csp, refine + 1)[np.arange(n_csp), pick_r]
+            best_s = least_variance(best_s[:, None] + np.c_[np.zeros(n_csp), h[:, None] * off[None, :]])
     _, lam = locate(np.arange(n_csp), best_s)
     pos = o + lam[:, None] * d
-    vis = visibility(cameras, masks, pos, box, src, n_tests, outside_keeps=outside_keeps, margin=margin)
-    col, var = colour_stats(cameras, images, pos, vis, src, src_px)
+    vis = _visibility(views, cameras, pos, box, src, n_tests, None, outside_keeps, margin)
+    col, var = _colour_stats(views, pos, vis, src, src_px)
     sm = edges.samples
     return CSPArrays(
         positions=pos,
