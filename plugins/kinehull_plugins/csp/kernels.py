@@ -1,10 +1,16 @@
-"""Compiled inner loops (numba, cached): per-line pixel traversal and per-point silhouette tests.
+"""Compiled inner loops (numba, cached): projection, silhouette and visibility tests, colour statistics.
 
-Why numba: after the work was cut to what is needed (envelopes, epipolar culling, batched camera
-pairs), the profile was still dominated by per-crossing and per-point numpy passes (about 25 array
-passes per grid-line crossing, ~270 ns each); these loops do the same arithmetic once per element.
-Every function is the only implementation of its job (no numpy twin); arithmetic follows the numpy
-formulas it replaced (same divisions, ``rint`` rounding half to even) so results agree to rounding.
+Why numba: with the work cut to what is needed, the profile of the numpy extractor was still the
+per-element passes over test points and colour samples (a dozen array passes per point and camera);
+these loops do the same arithmetic once per element. Each function is the only implementation of its
+job, and follows the numpy formulas it replaced (same operations in the same order, float32 bilinear
+weights, ``rint`` rounding half to even), so that the results are the same as before, bit for bit on
+the test scenes (``tests/test_csp_reference.py``).
+
+Branches: a data-dependent branch or early return in these small inlined helpers (the lens model, an
+image-bounds test before a read) made the loops 8-10x slower; they are written branch-free (the lens
+model is applied with zero coefficients for a pinhole camera, which is exact; reads are clamped, then
+masked). ``error_model="numpy"``: a division by zero gives inf/NaN as in numpy, with no check.
 """
 
 from __future__ import annotations
