@@ -75,6 +75,21 @@ class BoundingEdges:
         """(M,) sorted indices of the rays with at least one segment."""
         return np.unique(self.seg_ray)
 
+    @staticmethod
+    def of_segments(
+        samples: BoundarySamples,
+        origins: np.ndarray,
+        directions: np.ndarray,
+        ray: np.ndarray,
+        start: np.ndarray,
+        end: np.ndarray,
+    ) -> BoundingEdges:
+        """The edges of segments (ray, start, end) (M,) each, sorted, without the pieces under 1 nm."""
+        keep = end - start > _MIN_LENGTH  # pieces where two cameras' borders meet to rounding error carry nothing
+        ray, start, end = ray[keep], start[keep], end[keep]
+        order = np.lexsort((start, ray))
+        return BoundingEdges(samples, origins, directions, ray[order].astype(np.int32), start[order], end[order])
+
 
 def check_inputs(
     cameras: Sequence[Camera], masks: Sequence[np.ndarray], images: Sequence[np.ndarray] | None = None
@@ -231,18 +246,20 @@ def bounding_edges(
     masks = [np.asarray(m, bool) for m in masks]
     lam_max = default_max_lambda(cameras) if max_lambda is None else float(max_lambda)
     samples = sample_boundaries(masks, step) if samples is None else samples
-    n = len(samples)
-    origins = np.zeros((n, 3))
-    directions = np.zeros((n, 3))
+    origins, directions = boundary_rays(cameras, samples)
+    ray, s, e = cut_rays(cameras, masks, samples.camera, origins, directions, line_step, outside_keeps, lam_max)
+    return BoundingEdges.of_segments(samples, origins, directions, ray, s, e)
+
+
+def boundary_rays(cameras: Sequence[Camera], samples: BoundarySamples) -> tuple[np.ndarray, np.ndarray]:
+    """(N, 3) origins (source camera centres) and (N, 3) unit directions of the samples' rays."""
+    origins = np.zeros((len(samples), 3))
+    directions = np.zeros((len(samples), 3))
     for j, cam in enumerate(cameras):
         idx = samples.of_camera(j)
         origins[idx] = cam.center
         directions[idx] = cam.pixel_rays(samples.pixels[idx])
-    ray, s, e = cut_rays(cameras, masks, samples.camera, origins, directions, line_step, outside_keeps, lam_max)
-    keep = e - s > _MIN_LENGTH  # pieces where two cameras' borders meet to rounding error carry nothing
-    ray, s, e = ray[keep], s[keep], e[keep]
-    order = np.lexsort((s, ray))
-    return BoundingEdges(samples, origins, directions, ray[order].astype(np.int32), s[order], e[order])
+    return origins, directions
 
 
 def bounding_edges_reference(

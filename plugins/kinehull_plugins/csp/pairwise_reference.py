@@ -17,15 +17,15 @@ from kinehull.geometry.camera import Camera, distort
 from kinehull_plugins.csp.bounding_edges import (
     BoundingEdges,
     _clip_box,
+    boundary_rays,
     check_inputs,
     default_max_lambda,
 )
 from kinehull_plugins.csp.contours import BoundarySamples, sample_boundaries
-from kinehull_plugins.csp.surface_points import CSPArrays, _hull_box, footprint
+from kinehull_plugins.csp.surface_points import CSPArrays, EdgeArcs, _hull_box, footprint
 from kinehull_plugins.hull.carving import inside_silhouettes
 
 _CHUNK = 1 << 22  # line cells rasterised at once (bounds memory at ~200 MB)
-_MIN_LENGTH = 1e-9  # metres: shorter segments are dropped
 _BISECT = 8  # bisection steps for run ends with distortion: line_step / 2^8 px
 
 
@@ -300,29 +300,18 @@ def bounding_edges_pairwise_reference(
     outside_keeps: bool = False,
     max_lambda: float | None = None,
 ) -> BoundingEdges:
-    """``bounding_edges`` as it was: a Python loop over source cameras and camera pairs.
-
-    masks: one (H, W) bool per camera. step: contour sampling (ignored when ``samples`` is given).
-    line_step: pixels between samples of a projected ray. outside_keeps: a camera does not cut the parts of
-    a ray it cannot see (outside its image or behind it). max_lambda: far end of the rays (metres),
-    default ``default_max_lambda``. Raises ValueError (naming the camera) on bad shapes or an empty silhouette.
-    """
+    """``bounding_edges`` as it was: a Python loop over source cameras and camera pairs (same arguments)."""
     check_inputs(cameras, masks)
     lam_max = default_max_lambda(cameras) if max_lambda is None else float(max_lambda)
     samples = sample_boundaries(masks, step) if samples is None else samples
-    n = len(samples)
-    origins = np.zeros((n, 3))
-    directions = np.zeros((n, 3))
-    rays, starts, ends = [], [], []
+    origins, directions = boundary_rays(cameras, samples)
+    rays, starts, ends = [np.zeros(0, np.int64)], [np.zeros(0)], [np.zeros(0)]
     for j, cam in enumerate(cameras):  # loop over source cameras, then over the other cameras
         idx = samples.of_camera(j)
         if idx.size == 0:
             continue
-        d = cam.pixel_rays(samples.pixels[idx])
-        origins[idx] = cam.center
-        directions[idx] = d
         sets = [
-            ray_intervals(cameras[i], masks[i], cam.center, d, line_step, outside_keeps, lam_max)
+            ray_intervals(cameras[i], masks[i], cam.center, directions[idx], line_step, outside_keeps, lam_max)
             for i in range(len(cameras))
             if i != j
         ]
@@ -330,18 +319,12 @@ def bounding_edges_pairwise_reference(
         rays.append(idx[r])
         starts.append(s)
         ends.append(e)
-    if rays:
-        ray, s, e = np.concatenate(rays), np.concatenate(starts), np.concatenate(ends)
-    else:
-        ray, s, e = np.zeros(0, np.int64), np.zeros(0), np.zeros(0)
-    keep = e - s > _MIN_LENGTH  # pieces where two cameras' borders meet to rounding error carry nothing
-    ray, s, e = ray[keep], s[keep], e[keep]
-    order = np.lexsort((s, ray))
-    return BoundingEdges(samples, origins, directions, ray[order].astype(np.int32), s[order], e[order])
+    ray, s, e = np.concatenate(rays), np.concatenate(starts), np.concatenate(ends)
+    return BoundingEdges.of_segments(samples, origins, directions, ray, s, e)
 
 
 def _sample_bilinear(image: np.ndarray, pixels: np.ndarray) -> np.ndarray:
-    """image: (H, W, 3) any dtype, pixels: (N, 2) float (x, y) -> (N, 3) float32, bilinear, edge-clamped."""
+    """image: (H, W, 3), pixels: (N, 2) (x, y) -> (N, 3) float32, bilinear with float32 weights, edge-clamped."""
     h, w = image.shape[:2]
     x = np.clip(pixels[:, 0], 0, w - 1)
     y = np.clip(pixels[:, 1], 0, h - 1)
@@ -367,14 +350,7 @@ def _visibility(
     outside_keeps: bool = False,
     margin: float = 1.5,
 ) -> np.ndarray:
-    """(N, C) bool: camera c sees point X (see the module docstring for the test).
-
-    points: (N, 3) float64 on the hull surface. box: (2, 3) min/max corners holding the hull (nothing
-    outside occludes). source: (N,) camera index that always sees its point (-1 or None: none).
-    offset: first test distance in metres, (N,) or scalar; default 2 pixel footprints.
-    margin: a camera other than the source must also see X at least ``margin`` px inside its silhouette
-    (distance transform): closer to the rim the view is grazing and its colour mixes in the background.
-    """
+    """``surface_points.visibility`` as it was: numpy, loops over cameras (same arguments)."""
     points = np.asarray(points, np.float64)
     n, C = len(points), len(cameras)
     vis = np.zeros((n, C), bool)
@@ -420,11 +396,7 @@ def _colour_stats(
     source: np.ndarray | None = None,
     source_pixels: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Mean colour (N, 3) float32 and variance (N,) float32 over the visible cameras (inf below 2 cameras).
-
-    points: (N, 3); visible: (N, C) bool. source: (N,) camera index whose colour is read at the integer
-    pixel ``source_pixels`` (N, 2) (the inside boundary pixel: bilinear reads there would mix in background).
-    """
+    """``surface_points.colour_stats`` as it was: numpy, loops over cameras (same arguments)."""
     n = len(points)
     total = np.zeros((n, 3), np.float64)
     total2 = np.zeros(n, np.float64)
@@ -461,40 +433,19 @@ def csps_from_edges_reference(
     outside_keeps: bool = False,
     margin: float = 1.5,
 ) -> CSPArrays:
-    """``csps_from_edges`` as it was (numpy, per-camera loops).
-
-    images: (C, H, W, 3) uint8 RGB; masks: (C, H, W) bool. samples_per_edge: points spread evenly over
-    the total length of an edge's segments; refine: extra points in ±1 coarse spacing around the best one
-    (0: none). select: ``"variance"`` (minimum colour variance, the paper) or ``"midpoint"`` (the middle of
-    the edge's length, a cheaper variant with no colour matching).
-    """
+    """``csps_from_edges`` as it was: numpy, loops over cameras (same arguments)."""
     if select not in ("variance", "midpoint"):
         raise ValueError(f"select must be 'variance' or 'midpoint', got {select!r}")
     C = len(cameras)
     if len(edges.seg_ray) == 0:
         return CSPArrays.empty(C)
     masks = [np.asarray(m, bool) for m in masks]
-    rays = edges.nonempty_rays()  # one CSP per entry, in ray order
-    seg_csp = np.searchsorted(rays, edges.seg_ray).astype(np.int64)
-    seg_len = edges.seg_end - edges.seg_start
-    n_csp = len(rays)
-    edge_len = np.bincount(seg_csp, weights=seg_len, minlength=n_csp)
-    cum = np.cumsum(seg_len)  # global cumulative length over all segments (sorted by ray)
-    edge_off = np.r_[0.0, np.cumsum(edge_len)[:-1]]
-    seg_cum0 = cum - seg_len  # cumulative length at each segment start
-    first_seg = np.searchsorted(seg_csp, np.arange(n_csp), side="left")
-    last_seg = np.searchsorted(seg_csp, np.arange(n_csp), side="right") - 1
+    arcs = EdgeArcs.of(edges)
+    rays, n_csp, edge_len, locate = arcs.rays, len(arcs.rays), arcs.edge_len, arcs.locate
     box = _hull_box(edges)
     o, d = edges.origins[rays], edges.directions[rays]
     src = edges.samples.camera[rays].astype(np.int64)
     src_px = edges.samples.inner[rays]
-
-    def locate(csp: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Arc position s along edge csp -> (segment index, λ)."""
-        g = edge_off[csp] + np.clip(s, 0, edge_len[csp])
-        # Rounding in the global sums must not hand a point to a neighbouring edge's segment.
-        seg = np.clip(np.searchsorted(cum, g, side="right"), first_seg[csp], last_seg[csp])
-        return seg, edges.seg_start[seg] + np.clip(g - seg_cum0[seg], 0.0, seg_len[seg])
 
     # Visibility per segment, at its midpoint, reused by every sample on it.
     mids = (
@@ -542,5 +493,5 @@ def csps_from_edges_reference(
         visible=vis,
         variance=var,
         segments=edges.endpoints(),
-        segment_ray=seg_csp.astype(np.int32),
+        segment_ray=arcs.seg_edge.astype(np.int32),
     )

@@ -134,6 +134,18 @@ def _pixel_runs(flat, offset, width, height, c, x0, y0, x1, y1, ts, te, lo_end, 
     return n
 
 
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def _bisect(flat, offset, width, height, K, dist, c, x0, y0, vx, vy, t_in, t_out):
+    """The run end between an inside sample ``t_in`` and an outside one ``t_out``, bisected ``_BISECT`` times."""
+    for _ in range(_BISECT):
+        t_mid = 0.5 * (t_in + t_out)
+        if _inside_plane(flat, offset, width, height, K, dist, c, x0 + t_mid * vx, y0 + t_mid * vy):
+            t_in = t_mid
+        else:
+            t_out = t_mid
+    return 0.5 * (t_in + t_out)
+
+
 @numba.njit(cache=True, error_model="numpy")
 def _sampled_runs(flat, offset, width, height, K, dist, c, x0, y0, vx, vy, cnt, ts, te, lo_end, hi_end):
     """Runs of the normalised-plane line of distorted camera c sampled at ``cnt`` points, each inner end
@@ -149,24 +161,10 @@ def _sampled_runs(flat, offset, width, height, K, dist, c, x0, y0, vx, vy, cnt, 
                 ts[n] = 0.0
                 lo_end[n] = True
             else:
-                t_in, t_out = t, (k - 1) / (cnt - 1)
-                for _ in range(_BISECT):
-                    t_mid = 0.5 * (t_in + t_out)
-                    if _inside_plane(flat, offset, width, height, K, dist, c, x0 + t_mid * vx, y0 + t_mid * vy):
-                        t_in = t_mid
-                    else:
-                        t_out = t_mid
-                ts[n] = 0.5 * (t_in + t_out)
+                ts[n] = _bisect(flat, offset, width, height, K, dist, c, x0, y0, vx, vy, t, (k - 1) / (cnt - 1))
                 lo_end[n] = False
         if prev and not ins:
-            t_in, t_out = (k - 1) / (cnt - 1), t
-            for _ in range(_BISECT):
-                t_mid = 0.5 * (t_in + t_out)
-                if _inside_plane(flat, offset, width, height, K, dist, c, x0 + t_mid * vx, y0 + t_mid * vy):
-                    t_in = t_mid
-                else:
-                    t_out = t_mid
-            te[n] = 0.5 * (t_in + t_out)
+            te[n] = _bisect(flat, offset, width, height, K, dist, c, x0, y0, vx, vy, (k - 1) / (cnt - 1), t)
             hi_end[n] = False
             n += 1
         prev = ins

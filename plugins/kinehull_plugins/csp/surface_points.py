@@ -247,6 +247,56 @@ def _hull_box(edges: BoundingEdges) -> np.ndarray:
     return np.stack([ends.min(0) - pad, ends.max(0) + pad])
 
 
+@dataclass(frozen=True)
+class EdgeArcs:
+    """Arc-length layout of the non-empty bounding edges (one CSP each), to place points along an edge.
+
+    rays: (E,) ray of each edge, sorted; seg_edge: (S,) edge of each segment; seg_start, seg_len: (S,) λ
+    start and length of each segment; cum: (S,) cumulative length over all segments, seg_cum0 = cum -
+    seg_len; edge_len, edge_off: (E,) total length of each edge and its offset in ``cum``; first_seg,
+    last_seg: (E,) its segments.
+    """
+
+    rays: np.ndarray
+    seg_edge: np.ndarray
+    seg_start: np.ndarray
+    seg_len: np.ndarray
+    cum: np.ndarray
+    seg_cum0: np.ndarray
+    edge_len: np.ndarray
+    edge_off: np.ndarray
+    first_seg: np.ndarray
+    last_seg: np.ndarray
+
+    @staticmethod
+    def of(edges: BoundingEdges) -> EdgeArcs:
+        rays = edges.nonempty_rays()
+        seg_edge = np.searchsorted(rays, edges.seg_ray).astype(np.int64)
+        seg_len = edges.seg_end - edges.seg_start
+        n = len(rays)
+        edge_len = np.bincount(seg_edge, weights=seg_len, minlength=n)
+        cum = np.cumsum(seg_len)  # segments are sorted by ray
+        return EdgeArcs(
+            rays=rays,
+            seg_edge=seg_edge,
+            seg_start=edges.seg_start,
+            seg_len=seg_len,
+            cum=cum,
+            seg_cum0=cum - seg_len,
+            edge_len=edge_len,
+            edge_off=np.r_[0.0, np.cumsum(edge_len)[:-1]],
+            first_seg=np.searchsorted(seg_edge, np.arange(n), side="left"),
+            last_seg=np.searchsorted(seg_edge, np.arange(n), side="right") - 1,
+        )
+
+    def locate(self, edge: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Arc positions s (N,) along edges ``edge`` (N,) -> (segment index (N,), λ (N,))."""
+        g = self.edge_off[edge] + np.clip(s, 0, self.edge_len[edge])
+        # Rounding in the global sums must not hand a point to a neighbouring edge's segment.
+        seg = np.clip(np.searchsorted(self.cum, g, side="right"), self.first_seg[edge], self.last_seg[edge])
+        return seg, self.seg_start[seg] + np.clip(g - self.seg_cum0[seg], 0.0, self.seg_len[seg])
+
+
 def csps_from_edges(
     cameras: Sequence[Camera],
     images: Sequence[np.ndarray],
@@ -272,28 +322,13 @@ def csps_from_edges(
     if len(edges.seg_ray) == 0:
         return CSPArrays.empty(C)
     masks = [np.asarray(m, bool) for m in masks]
-    rays = edges.nonempty_rays()  # one CSP per entry, in ray order
-    seg_csp = np.searchsorted(rays, edges.seg_ray).astype(np.int64)
-    seg_len = edges.seg_end - edges.seg_start
-    n_csp = len(rays)
-    edge_len = np.bincount(seg_csp, weights=seg_len, minlength=n_csp)
-    cum = np.cumsum(seg_len)  # global cumulative length over all segments (sorted by ray)
-    edge_off = np.r_[0.0, np.cumsum(edge_len)[:-1]]
-    seg_cum0 = cum - seg_len  # cumulative length at each segment start
-    first_seg = np.searchsorted(seg_csp, np.arange(n_csp), side="left")
-    last_seg = np.searchsorted(seg_csp, np.arange(n_csp), side="right") - 1
+    arcs = EdgeArcs.of(edges)
+    rays, n_csp, edge_len = arcs.rays, len(arcs.rays), arcs.edge_len
     box = _hull_box(edges)
     views = _Views.of(cameras, masks, images, margin)
     o, d = edges.origins[rays], edges.directions[rays]
     src = edges.samples.camera[rays].astype(np.int64)
     src_px = edges.samples.inner[rays]
-
-    def locate(csp: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Arc position s along edge csp -> (segment index, λ)."""
-        g = edge_off[csp] + np.clip(s, 0, edge_len[csp])
-        # Rounding in the global sums must not hand a point to a neighbouring edge's segment.
-        seg = np.clip(np.searchsorted(cum, g, side="right"), first_seg[csp], last_seg[csp])
-        return seg, edges.seg_start[seg] + np.clip(g - seg_cum0[seg], 0.0, seg_len[seg])
 
     # Visibility per segment, at its midpoint, reused by every sample on it.
     mids = (
@@ -303,20 +338,20 @@ def csps_from_edges(
     seg_src = edges.samples.camera[edges.seg_ray].astype(np.int64)
     seg_vis = _visibility(views, cameras, mids, box, seg_src, n_tests, None, outside_keeps, margin)
 
-    def least_variance(arcs: np.ndarray) -> np.ndarray:
+    def least_variance(positions: np.ndarray) -> np.ndarray:
         """(n_csp, K) arc positions per edge -> (n_csp,) arc position of least colour variance in each row."""
         im = views.images
         assert im is not None
         pick = kernels.least_variance(
-            np.ascontiguousarray(arcs),
-            edge_off,
+            np.ascontiguousarray(positions),
+            arcs.edge_off,
             edge_len,
-            cum,
-            first_seg,
-            last_seg,
-            edges.seg_start,
-            seg_cum0,
-            seg_len,
+            arcs.cum,
+            arcs.first_seg,
+            arcs.last_seg,
+            arcs.seg_start,
+            arcs.seg_cum0,
+            arcs.seg_len,
             seg_vis,
             o,
             d,
@@ -328,7 +363,7 @@ def csps_from_edges(
             im.width,
             im.height,
         )
-        return arcs[np.arange(n_csp), pick]
+        return positions[np.arange(n_csp), pick]
 
     if select == "midpoint":
         best_s = 0.5 * edge_len
@@ -339,7 +374,7 @@ def csps_from_edges(
             h = edge_len / n
             off = np.linspace(-1.0, 1.0, refine + 2)[1:-1]  # excludes the coarse neighbours themselves
             best_s = least_variance(best_s[:, None] + np.c_[np.zeros(n_csp), h[:, None] * off[None, :]])
-    _, lam = locate(np.arange(n_csp), best_s)
+    _, lam = arcs.locate(np.arange(n_csp), best_s)
     pos = o + lam[:, None] * d
     vis = _visibility(views, cameras, pos, box, src, n_tests, None, outside_keeps, margin)
     col, var = _colour_stats(views, pos, vis, src, src_px)
@@ -353,7 +388,7 @@ def csps_from_edges(
         visible=vis,
         variance=var,
         segments=edges.endpoints(),
-        segment_ray=seg_csp.astype(np.int32),
+        segment_ray=arcs.seg_edge.astype(np.int32),
     )
 
 
