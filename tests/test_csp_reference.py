@@ -1,11 +1,16 @@
 """The compiled extractor against the numpy one it replaced (``csp.pairwise_reference``): same bounding
 edges, same CSPs, same visibility and colours, and unchanged accuracy against a studio render's depths."""
 
+import pickle
+
+import cv2
 import numpy as np
 import pytest
 
-from kinehull_plugins.csp import bounding_edges, csps_from_edges, visibility
+from kinehull.artifacts.sequence import FrameViews
+from kinehull_plugins.csp import bounding_edges, csps_from_edges, extract_csps, visibility
 from kinehull_plugins.csp import pairwise_reference as ref
+from kinehull_plugins.csp.plugin import FrameExtractor
 from kinehull_plugins.csp.surface_points import colour_stats
 from kinehull_plugins.studio import analytic as A
 from kinehull_plugins.studio.capture import StudioCapture, StudioSpec
@@ -88,3 +93,13 @@ def test_visibility_and_colours_match_numpy_with_distortion():
     col_ref, var_ref = ref._colour_stats(cams, imgs, pts, vis, src, px)
     np.testing.assert_array_equal(col, col_ref)
     np.testing.assert_array_equal(var, var_ref)
+
+
+def test_frame_extractor_sends_little_and_restores_cv2_threads():
+    cams, imgs, masks, _ = _analytic("sphere_scene")
+    extractor = FrameExtractor(extract_csps, tuple(cams), (("step", 4),))
+    assert len(pickle.dumps(extractor)) < 20_000  # what a worker gets per frame besides the frame
+    threads = cv2.getNumThreads()
+    out = extractor(("0000", FrameViews(tuple(imgs), tuple(masks))))
+    assert cv2.getNumThreads() == threads
+    np.testing.assert_array_equal(out.positions, extract_csps(cams, imgs, masks, step=4).positions)

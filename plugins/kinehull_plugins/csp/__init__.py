@@ -1,6 +1,7 @@
 """Coloured surface points (CSPs) from bounding edges of the image-based visual hull (paper §2.1-§2.2).
 
-Pure numpy/scipy/cv2 on plain arrays; imports only ``kinehull.geometry`` and ``kinehull_plugins.hull``.
+Plain arrays; numpy/scipy/cv2 for the set-up and compiled numba loops (``ray_kernel``, ``kernels``) for the
+per-ray and per-point work; imports only ``kinehull.geometry`` and ``kinehull_plugins.hull``.
 """
 
 from kinehull_plugins.csp.bounding_edges import BoundingEdges, bounding_edges, bounding_edges_reference
