@@ -3,7 +3,6 @@ edges, same CSPs, same visibility and colours, and unchanged accuracy against a 
 
 import pickle
 
-import cv2
 import numpy as np
 import pytest
 
@@ -95,11 +94,9 @@ def test_visibility_and_colours_match_numpy_with_distortion():
     np.testing.assert_array_equal(var, var_ref)
 
 
-def test_frame_extractor_sends_little_and_restores_cv2_threads():
+def test_frame_extractor_sends_little():
     cams, imgs, masks, _ = _analytic("sphere_scene")
     extractor = FrameExtractor(extract_csps, tuple(cams), (("step", 4),))
     assert len(pickle.dumps(extractor)) < 20_000  # what a worker gets per frame besides the frame
-    threads = cv2.getNumThreads()
     out = extractor(("0000", FrameViews(tuple(imgs), tuple(masks))))
-    assert cv2.getNumThreads() == threads
     np.testing.assert_array_equal(out.positions, extract_csps(cams, imgs, masks, step=4).positions)

@@ -48,3 +48,17 @@ def test_process_pool_workers_run_one_blas_thread():
             assert threads and all(n == 1 for n in threads)
     finally:
         pool.close()
+
+
+def cv2_threads(_: int) -> int:
+    import cv2
+
+    return cv2.getNumThreads()
+
+
+def test_process_pool_workers_run_one_opencv_thread():
+    pool = ProcessExecutor(2)
+    try:
+        assert pool.map(cv2_threads, [0, 1]) == [1, 1]
+    finally:
+        pool.close()

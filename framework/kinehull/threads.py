@@ -14,6 +14,7 @@ import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
 
+import cv2
 from threadpoolctl import threadpool_limits
 
 #: Read by BLAS and OpenMP runtimes that load after a worker starts.
@@ -52,6 +53,9 @@ def run_limits() -> Iterator[None]:
 
 
 def single_threaded_worker() -> None:
-    """Process-pool initializer: one BLAS/OpenMP thread, for libraries loaded now and later."""
+    """Process-pool initializer: one BLAS/OpenMP thread, for libraries loaded now and later, and
+    one OpenCV thread: OpenCV's own pool (a thread per core) inside every worker oversubscribed
+    the cores (2 workers on 2 cores each ran at half speed, no faster than one process)."""
     os.environ.update(_SINGLE_THREAD_ENV)
     threadpool_limits(limits=1)
+    cv2.setNumThreads(1)

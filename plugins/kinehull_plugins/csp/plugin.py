@@ -2,12 +2,10 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Literal
 
-import cv2
 import numpy as np
 from pydantic import Field
 
@@ -16,19 +14,6 @@ from kinehull.geometry.camera import Camera
 from kinehull.stage import Context, Params, Port, Stage, StageError
 from kinehull_plugins.csp.surface_points import extract_csps
 from kinehull_plugins.csp.voxel_surface import extract_voxel_surface_points
-
-
-@contextmanager
-def _one_cv2_thread() -> Iterator[None]:
-    """cv2 on one thread for a frame: its own pool (a thread per core) would run inside every worker of a
-    process pool and oversubscribe the cores (measured, 2 workers on 2 cores: each ran at half speed and
-    the pool was no faster than one process); a frame's cv2 calls are small."""
-    n = cv2.getNumThreads()
-    cv2.setNumThreads(1)
-    try:
-        yield
-    finally:
-        cv2.setNumThreads(n)
 
 
 @dataclass(frozen=True)
@@ -43,8 +28,7 @@ class FrameExtractor:
     def __call__(self, item: tuple[str, FrameViews]) -> Any:
         name, views = item
         try:
-            with _one_cv2_thread():
-                return self.fn(self.cameras, np.stack(views.images), np.stack(views.masks), **dict(self.options))
+            return self.fn(self.cameras, np.stack(views.images), np.stack(views.masks), **dict(self.options))
         except ValueError as exc:
             raise StageError(f"frame {name!r}: {exc}") from None
 
