@@ -5,7 +5,7 @@ import pytest
 from aligner_fixtures import SMALL_MOTION, frame, key
 
 from kinehull.geometry import rigid
-from kinehull_plugins.aligner import align_pair
+from kinehull_plugins.aligner import AlignOptions, align_pair
 
 
 def _err(M, M_true):
@@ -39,18 +39,20 @@ def test_inverse_direction_gives_inverse_motion():
     assert rot < 0.1 and mm < 1.0
 
 
-@pytest.mark.parametrize("variant", [{"error": "silhouette"}, {"jacobian": "numeric", "levels": 1}])
+@pytest.mark.parametrize(
+    "variant", [{"error": "silhouette"}, {"jacobian": "numeric", "levels": 1}, {"coarse_points": 0, "loss": "huber"}]
+)
 def test_variants_converge(variant):
     f1, c1 = frame(key(np.eye(4)), "0")
     f2, c2 = frame(key(SMALL_MOTION), "1")
     init = rigid.from_params(rigid.to_params(SMALL_MOTION) * 0.7)
-    M, _ = align_pair(c1, f1, c2, f2, init=init, **variant)
+    M, _ = align_pair(c1, f1, c2, f2, init=init, options=AlignOptions(**variant))
     rot, mm = _err(M, SMALL_MOTION)
     assert rot < 0.5 and mm < 5.0, (variant, rot, mm)
 
 
 def test_identity_when_frames_equal():
     f1, c1 = frame(key(np.eye(4)), "0")
-    M, _ = align_pair(c1, f1, c1, f1, levels=1)
+    M, _ = align_pair(c1, f1, c1, f1, options=AlignOptions(levels=1))
     rot, mm = _err(M, np.eye(4))
     assert rot < 0.05 and mm < 0.5

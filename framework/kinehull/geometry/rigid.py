@@ -50,3 +50,31 @@ def motion_error(M_est: np.ndarray, M_true: np.ndarray) -> tuple[np.ndarray, np.
     """M_est, M_true: (..., 4, 4) -> rotation error (deg) and translation error (same unit as t)."""
     dR = np.swapaxes(M_est[..., :3, :3], -1, -2) @ M_true[..., :3, :3]
     return rotation_angle_deg(dR), np.linalg.norm(M_est[..., :3, 3] - M_true[..., :3, 3], axis=-1)
+
+
+def skew(v: np.ndarray) -> np.ndarray:
+    """(..., 3) -> (..., 3, 3) cross-product matrices: ``skew(v) @ x == cross(v, x)``."""
+    v = np.asarray(v, dtype=np.float64)
+    S = np.zeros(v.shape[:-1] + (3, 3))
+    S[..., 0, 1], S[..., 0, 2] = -v[..., 2], v[..., 1]
+    S[..., 1, 0], S[..., 1, 2] = v[..., 2], -v[..., 0]
+    S[..., 2, 0], S[..., 2, 1] = -v[..., 1], v[..., 0]
+    return S
+
+
+def rotvec_matrix(w: np.ndarray) -> np.ndarray:
+    """(3,) rotation vector -> (3, 3) rotation (Rodrigues), exact near 0."""
+    th = float(np.linalg.norm(w))
+    Wx = skew(w)
+    if th < 1e-6:
+        return np.eye(3) + Wx + 0.5 * (Wx @ Wx)
+    return np.eye(3) + np.sin(th) / th * Wx + (1 - np.cos(th)) / th**2 * (Wx @ Wx)
+
+
+def right_jacobian(w: np.ndarray) -> np.ndarray:
+    """(3, 3) right Jacobian J_r(w) of SO(3): ``d(R(w) v)/dw = -R(w) [v]x J_r(w)``, exact at any ``w``."""
+    th = float(np.linalg.norm(w))
+    Wx = skew(w)
+    if th < 1e-6:
+        return np.eye(3) - 0.5 * Wx + Wx @ Wx / 6.0
+    return np.eye(3) - (1 - np.cos(th)) / th**2 * Wx + (th - np.sin(th)) / th**3 * (Wx @ Wx)

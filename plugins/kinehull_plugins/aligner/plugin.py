@@ -9,14 +9,11 @@ from pydantic import Field
 
 from kinehull.artifacts import MultiViewSequence, RigidMotions, SurfacePoints
 from kinehull.stage import Context, Params, Port, Stage, StageError
-from kinehull_plugins.aligner.error import (
-    DEFAULT_ALPHA,
-    DEFAULT_TAU,
-    MIN_CSPS,
-    CSPSet,
-    FrameImages,
-    silhouette_agreement,
-)
+from kinehull_plugins.aligner.agreement import silhouette_agreement
+from kinehull_plugins.aligner.align import AlignOptions
+from kinehull_plugins.aligner.csp_set import MIN_CSPS, CSPSet
+from kinehull_plugins.aligner.error_model import DEFAULT_ALPHA, DEFAULT_TAU
+from kinehull_plugins.aligner.frames import FrameImages
 from kinehull_plugins.aligner.sequence import align_sequence, pair_order
 
 
@@ -30,6 +27,9 @@ class TemporalSfsParams(Params):
     loss: Literal["linear", "huber", "soft_l1", "cauchy", "arctan"] = Field("cauchy", description="robust loss")
     f_scale: float = Field(5.0, gt=0, description="robust loss scale, colour units")
     levels: int = Field(2, ge=1, le=5, description="image pyramid levels, coarse to fine")
+    coarse_points: int = Field(
+        AlignOptions.coarse_points, ge=0, description="CSPs per frame fitted at the coarse levels (0: all)"
+    )
     max_iters: int = Field(30, ge=1, description="LM iterations per solve")
     jacobian: Literal["analytic", "numeric"] = Field("analytic", description="Jacobian of the residuals")
     max_points: int = Field(1500, ge=0, description="random subset of CSPs per frame (0: all)")
@@ -74,15 +74,18 @@ class TemporalSfsLm(Stage):
                 p.reference,
                 p.strategy,
                 progress=lambda done, total, msg: ctx.progress("aligning", done, total),
-                alpha=p.alpha,
-                tau=p.tau,
-                error=self.error,
-                jacobian=p.jacobian,
-                loss=p.loss,
-                f_scale=p.f_scale,
-                levels=p.levels,
-                max_iters=p.max_iters,
-                min_csps=p.min_points,
+                options=AlignOptions(
+                    alpha=p.alpha,
+                    tau=p.tau,
+                    error=self.error,
+                    jacobian=p.jacobian,
+                    loss=p.loss,
+                    f_scale=p.f_scale,
+                    levels=p.levels,
+                    coarse_points=p.coarse_points,
+                    max_iters=p.max_iters,
+                    min_csps=p.min_points,
+                ),
             )
         except ValueError as exc:
             raise StageError(str(exc)) from None

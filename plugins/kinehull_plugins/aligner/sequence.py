@@ -26,8 +26,9 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from .error import FrameImages, as_csps
-from .lm import AlignInfo, align_pair
+from .align import DEFAULT_ALIGN, AlignInfo, AlignOptions, align_pair
+from .csp_set import as_csps
+from .frames import FrameImages
 
 STRATEGIES = ("chain+refine", "chain", "to-reference")
 
@@ -43,14 +44,14 @@ def align_sequence(
     reference: int = 0,
     strategy: str = "chain+refine",
     progress: Callable[[int, int, str], None] | None = None,
-    **align_kw,
+    options: AlignOptions = DEFAULT_ALIGN,
 ) -> tuple[np.ndarray, list[AlignInfo]]:
     """Poses (F, 4, 4), ``X_t = M_t X_ref``, and the ``AlignInfo`` of every alignment run.
 
     csps_per_frame: F CSP sets (``CSPSet`` or anything with positions/colors/visible); frames: F
     ``FrameImages``. strategy: one of ``STRATEGIES`` (see module docstring). progress:
-    ``progress(done, total, message)`` after each pairwise alignment. align_kw: passed to
-    ``align_pair`` (alpha, loss, levels, ...). A frame with too few usable CSPs raises ValueError
+    ``progress(done, total, message)`` after each pairwise alignment. options: how each pair is
+    aligned (``AlignOptions``). A frame with too few usable CSPs raises ValueError
     naming it (``FrameImages.label`` or its index).
     """
     F = len(frames)
@@ -60,7 +61,7 @@ def align_sequence(
         raise ValueError(f"reference frame {reference} outside 0..{F - 1}")
     if strategy not in STRATEGIES:
         raise ValueError(f"strategy must be one of {STRATEGIES}, not {strategy!r}")
-    frames = [f if f.label else FrameImages(f.cameras, f.images, f.masks, str(i)) for i, f in enumerate(frames)]
+    frames = [f if f.label else f.with_label(str(i)) for i, f in enumerate(frames)]
     csps = [as_csps(c) for c in csps_per_frame]
     poses = np.tile(np.eye(4), (F, 1, 1))
     infos: list[AlignInfo] = []
@@ -79,7 +80,7 @@ def align_sequence(
         for prev, t in order:
             # Constant velocity: the step into `prev` predicts the step out of it.
             init = step.get(prev, np.eye(4))
-            M, info = align_pair(csps[prev], frames[prev], csps[t], frames[t], init=init, **align_kw)
+            M, info = align_pair(csps[prev], frames[prev], csps[t], frames[t], init=init, options=options)
             step[t] = M
             poses[t] = M @ poses[prev]
             infos.append(info)
@@ -95,7 +96,7 @@ def align_sequence(
             else:
                 init = poses[prev]
             ref = reference
-            M, info = align_pair(csps[ref], frames[ref], csps[t], frames[t], init=init, **align_kw)
+            M, info = align_pair(csps[ref], frames[ref], csps[t], frames[t], init=init, options=options)
             poses[t] = M
             infos.append(info)
             report(f"refine {ref}->{t}")

@@ -1,0 +1,93 @@
+"""One frame's images prepared for the alignment error: distance tables, colours, pyramid."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from kinehull.geometry.camera import Camera
+from kinehull_plugins.hull.carving import silhouette_distance
+
+from .projection import CameraArrays
+
+
+@dataclass(frozen=True, eq=False)
+class FrameImages:
+    """Everything the error needs from one frame's images, precomputed once.
+
+    cameras: C cameras, all of size (W, H). images: (C, H, W, 3) float32 colours 0..255.
+    masks: (C, H, W) bool silhouettes. label: names the frame in error messages.
+    distance: (C, H, W) float32 ``D``, pixels to the silhouette (0 inside).
+    inside_distance: (C, H, W) float32 ``D_in``, pixels to the background (0 outside).
+    rig: the cameras stacked for projection.
+
+    ``D`` is cv2.distanceTransform (exact L2) of the mask's complement minus 0.5, clipped at 0:
+    the distance to the nearest silhouette pixel's centre, less half a pixel, so that the zero level
+    sits near the pixel edge (where the true contour is) rather than on the outermost centres,
+    which would pull projections about half a pixel inwards. ``D_in`` is the same for the mask; it
+    only weights the colour term.
+    """
+
+    cameras: tuple[Camera, ...]
+    images: np.ndarray
+    masks: np.ndarray
+    label: str = ""
+    distance: np.ndarray = field(init=False, repr=False)
+    inside_distance: np.ndarray = field(init=False, repr=False)
+    rig: CameraArrays = field(init=False, repr=False)
+    _pyramid: list[FrameImages] = field(init=False, repr=False, default_factory=list)
+
+    def __post_init__(self) -> None:
+        cams = tuple(self.cameras)
+        images = np.asarray(self.images, dtype=np.float32)
+        masks = np.asarray(self.masks, dtype=bool)
+        C = len(cams)
+        if images.ndim != 4 or images.shape[0] != C or images.shape[3] != 3 or masks.shape != images.shape[:3]:
+            raise ValueError(
+                f"frame {self.label!r}: {C} cameras, images {images.shape}, masks {masks.shape}; "
+                "expected (C, H, W, 3) and (C, H, W)"
+            )
+        H, W = masks.shape[1:]
+        for cam in cams:
+            if (cam.width, cam.height) != (W, H):
+                raise ValueError(
+                    f"frame {self.label!r}: camera {cam.name!r} is {cam.width}x{cam.height}, images {W}x{H}"
+                )
+        dist = np.stack([np.maximum(silhouette_distance(m) - 0.5, 0.0) for m in masks]).astype(np.float32)
+        inside = np.stack([np.maximum(silhouette_distance(~m) - 0.5, 0.0) for m in masks]).astype(np.float32)
+        object.__setattr__(self, "cameras", cams)
+        object.__setattr__(self, "images", images)
+        object.__setattr__(self, "masks", masks)
+        object.__setattr__(self, "distance", dist)
+        object.__setattr__(self, "inside_distance", inside)
+        object.__setattr__(self, "rig", CameraArrays.of(cams))
+
+    @property
+    def size(self) -> tuple[int, int]:
+        """(W, H)."""
+        return self.masks.shape[2], self.masks.shape[1]
+
+    def with_label(self, label: str) -> FrameImages:
+        return FrameImages(self.cameras, self.images, self.masks, label)
+
+    def downsampled(self) -> FrameImages:
+        """Half resolution (cv2.pyrDown), with intrinsics scaled to match, for coarse-to-fine."""
+        imgs = np.stack([cv2.pyrDown(im) for im in self.images])
+        # The mask is averaged then thresholded so that the coarse silhouette keeps its area.
+        masks = np.stack([cv2.pyrDown(m.astype(np.float32)) >= 0.5 for m in self.masks])
+        h, w = masks.shape[1:]
+        # pyrDown maps pixel centre x to (x + 0.5) / 2 - 0.5.
+        S = np.array([[0.5, 0, -0.25], [0, 0.5, -0.25], [0, 0, 1.0]])
+        cams = tuple(Camera(c.name, w, h, S @ c.K, c.R, c.T, c.dist) for c in self.cameras)
+        return FrameImages(cams, imgs, masks, self.label)
+
+    def pyramid(self, levels: int) -> list[FrameImages]:
+        """``levels`` frames, finest first (level 0 is ``self``); built once and kept, since a
+        reference frame is aligned against every other frame."""
+        if not self._pyramid:
+            self._pyramid.append(self)
+        while len(self._pyramid) < levels:
+            self._pyramid.append(self._pyramid[-1].downsampled())
+        return self._pyramid[:levels]
