@@ -1,80 +1,239 @@
-"""Benchmark of align_pair: time and accuracy per frame pair, variants against the default.
+"""Benchmark of the aligner: time and accuracy per frame pair and for the rigid_sfs pipeline,
+against the implementation it replaced (the anchor), measured in the same run.
 
-Scene: the analytic ellipsoid 'person' (kinehull_plugins.studio.analytic), 8 ring cameras, a
-known motion of ~4 deg / ~4 cm, exact CSPs. Every variant runs on the same pairs in the same
-process; ratios are against the default (analytic Jacobian, MINPACK LM, Cauchy loss).
+The anchor is the aligner of commit ANCHOR_COMMIT (MINPACK LM through scipy, every residual row
+and a full Jacobian per evaluation). It is not kept in the tree: ``anchor_tree`` extracts that
+commit's framework/, plugins/ and pipelines/ with ``git archive`` into a cache folder (no git state
+is touched), and both implementations are timed by the same worker function in subprocesses whose
+PYTHONPATH points at one tree or the other, alternating round by round, on the same inputs (saved
+once to an .npz). Wall time and CPU time (process_time, less hurt by a shared machine) are both
+reported; ratios are anchor / new (> 1: faster), medians over rounds.
 
-    .venv/bin/python benchmarks/bench_aligner.py                  # 320x240 and 640x480
-    .venv/bin/python benchmarks/bench_aligner.py --profile        # plus cProfile of the default
-    .venv/bin/python benchmarks/bench_aligner.py --sequence 6     # turntable: strategies + refined hull
+    .venv/bin/python benchmarks/bench_aligner.py            # full: 6 pairs x 3 rounds, 25-frame pipeline
+    .venv/bin/python benchmarks/bench_aligner.py --quick    # 3 pairs x 2 rounds, 8-frame pipeline
+    .venv/bin/python benchmarks/bench_aligner.py --profile  # cProfile of the new align_pair on one pair
+    .venv/bin/python benchmarks/bench_aligner.py --sequence 6   # turntable: strategies + refined hull
+
+Scene of the pair rows: the analytic ellipsoid 'person' (kinehull_plugins.studio.analytic), 8 ring
+cameras at 320x240, random motions of ~3 deg / ~2 cm, exact CSPs (~1500 per frame, as the pipeline's max_points).
 """
 
 from __future__ import annotations
 
 import argparse
-import cProfile
-import io
-import pstats
+import json
+import os
+import subprocess
+import sys
+import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 
-from kinehull.geometry import rigid
-from kinehull_plugins.aligner import CSPSet, FrameImages, align_pair
-from kinehull_plugins.studio.analytic import person_cameras, person_scene, turntable_poses
-
-VARIANTS = {
-    "default (analytic J, lm, cauchy)": {},
-    "numeric J (2-point)": {"jacobian": "numeric"},
-    "trf solver": {"method": "trf"},
-    "linear loss": {"loss": "linear"},
-    "silhouette only": {"error": "silhouette"},
-    "1 level, 1 solve": {"levels": 1, "reweights": 1},
-}
+ROOT = Path(__file__).resolve().parents[1]
+ANCHOR_COMMIT = "4523a9a"  # the last commit with aligner/error.py and scipy's MINPACK solver
+PIPELINE = ROOT / "pipelines" / "rigid_sfs.toml"
 
 
-def make_pairs(width: int, height: int, n_pairs: int, n_csps: int, noise: float):
+# ------------------------------------------------------------------ trees and subprocess workers
+def anchor_tree(commit: str = ANCHOR_COMMIT) -> Path:
+    """framework/, plugins/ and pipelines/ of ``commit``, extracted once into the temp folder."""
+    dest = Path(tempfile.gettempdir()) / f"kinehull-anchor-{commit}"
+    if not (dest / "plugins").is_dir():
+        dest.mkdir(parents=True, exist_ok=True)
+        archive = subprocess.run(
+            ["git", "-C", str(ROOT), "archive", commit, "framework", "plugins", "pipelines"],
+            check=True,
+            capture_output=True,
+        ).stdout
+        subprocess.run(["tar", "-x", "-C", str(dest)], input=archive, check=True)
+    return dest
+
+
+def _worker(tree: Path, *args: str) -> dict:
+    """Run this file's ``--worker`` mode with ``tree``'s packages first on the path; its JSON result."""
+    env = {**os.environ, "PYTHONPATH": f"{tree / 'framework'}{os.pathsep}{tree / 'plugins'}"}
+    out = subprocess.run(
+        [sys.executable, str(Path(__file__).resolve()), "--worker", *args],
+        check=True,
+        capture_output=True,
+        text=True,
+        env=env,
+    ).stdout
+    return json.loads(out.strip().splitlines()[-1])
+
+
+def make_pairs(path: Path, n_pairs: int, width: int = 320, height: int = 240, n_csps: int = 1600) -> None:
+    """Render ``n_pairs`` frame pairs of the analytic scene with known motions into an .npz."""
+    from kinehull.geometry import rigid
+    from kinehull_plugins.studio.analytic import person_cameras, person_scene
+
     scene = person_scene()
     cams = person_cameras(8, width, height)
     rng = np.random.default_rng(0)
-    pairs = []
+    arrays: dict[str, np.ndarray] = {
+        "K": np.stack([c.K for c in cams]),
+        "R": np.stack([c.R for c in cams]),
+        "T": np.stack([c.T for c in cams]),
+        "dist": np.stack([c.dist for c in cams]),
+        "size": np.array([width, height]),
+    }
     for k in range(n_pairs):
         M = rigid.from_params(np.concatenate([rng.normal(size=3) * np.radians(3), rng.normal(size=3) * 0.02]))
-        frames = []
+        arrays[f"truth{k}"] = M
         for i, pose in enumerate((np.eye(4), M)):
             r = scene.render(cams, pose)
-            imgs, masks = r.images, r.masks
-            if noise:
-                imgs = np.clip(imgs + rng.normal(0, noise, imgs.shape), 0, 255).astype(np.float32)
-            csps = CSPSet(*scene.visible_points(cams, pose, n=n_csps, seed=100 * k + i))
-            frames.append((FrameImages(cams, imgs, masks, f"{k}.{i}"), csps))
-        pairs.append((frames, M))
-    return pairs
+            pos, col, vis = scene.visible_points(cams, pose, n=n_csps, seed=100 * k + i)
+            arrays.update({f"img{k}_{i}": r.images, f"mask{k}_{i}": r.masks})
+            arrays.update({f"pos{k}_{i}": pos, f"col{k}_{i}": col, f"vis{k}_{i}": vis})
+    np.savez(path, **arrays)
 
 
-def run(pairs, kw, repeat: int):
-    """Mean best-of-``repeat`` seconds per pair, max rotation (deg) and translation (mm) errors, mean nfev."""
-    times, rot, mm, nfev = [], [], [], []
-    for ((f1, c1), (f2, c2)), M_true in pairs:
-        best = np.inf
-        for _ in range(repeat):
-            t = time.perf_counter()
-            M, info = align_pair(c1, f1, c2, f2, **kw)
-            best = min(best, time.perf_counter() - t)
-        r, tr = rigid.motion_error(M, M_true)
-        times.append(best)
-        rot.append(r)
-        mm.append(tr * 1000)
-        nfev.append(info.nfev)
-    return np.mean(times), np.max(rot), np.max(mm), np.mean(nfev)
+def time_pairs(npz: str) -> dict:
+    """Worker: align every pair of ``npz`` with the default ``align_pair`` of whichever tree is on
+    the path (the names used exist in both). Seconds, CPU seconds and errors per pair."""
+    from threadpoolctl import threadpool_limits
+
+    from kinehull.geometry import rigid
+    from kinehull.geometry.camera import Camera
+    from kinehull_plugins.aligner import CSPSet, FrameImages, align_pair
+
+    d = np.load(npz)
+    w, h = (int(v) for v in d["size"])
+    cams = [Camera(f"{j:02d}", w, h, d["K"][j], d["R"][j], d["T"][j], d["dist"][j]) for j in range(len(d["K"]))]
+    out: dict[str, list] = {"wall": [], "cpu": [], "deg": [], "mm": [], "n_csps": []}
+    k = 0
+    # One BLAS thread for both trees, as in a pipeline run on 2 cores (kinehull.threads).
+    with threadpool_limits(limits=1, user_api="blas"):
+        while f"truth{k}" in d:
+            frames = [FrameImages(cams, d[f"img{k}_{i}"], d[f"mask{k}_{i}"], f"{k}.{i}") for i in (0, 1)]
+            csps = [CSPSet(d[f"pos{k}_{i}"], d[f"col{k}_{i}"], d[f"vis{k}_{i}"]) for i in (0, 1)]
+            t, c = time.perf_counter(), time.process_time()
+            M, _ = align_pair(csps[0], frames[0], csps[1], frames[1])
+            out["wall"].append(time.perf_counter() - t)
+            out["cpu"].append(time.process_time() - c)
+            rot, trans = rigid.motion_error(M, d[f"truth{k}"])
+            out["deg"].append(float(rot))
+            out["mm"].append(float(trans) * 1000)
+            out["n_csps"].append(len(csps[0]))
+            k += 1
+    return out
+
+
+def time_pipeline(frames: str, out_dir: str) -> dict:
+    """Worker: run pipelines/rigid_sfs.toml (this checkout's file) with ``frames`` frames; each
+    node's wall and the evaluator's metrics."""
+    from kinehull.pipeline import load_pipeline
+    from kinehull.registry import load_registry
+    from kinehull.runner import run_pipeline
+
+    registry = load_registry()
+    pipeline, _ = load_pipeline(PIPELINE, registry, [f"source.frames={frames}"])
+    result = run_pipeline(pipeline, Path(out_dir), registry, log=lambda s: None)
+    metrics = result.output("evaluate", "metrics").scalars  # type: ignore[union-attr]
+    return {"nodes": {n: node.wall_s for n, node in result.nodes.items()}, "metrics": dict(metrics)}
+
+
+# ----------------------------------------------------------------------------------------- rows
+def pair_rows(n_pairs: int, rounds: int) -> list[dict]:
+    new_tree, old_tree = ROOT, anchor_tree()
+    with tempfile.TemporaryDirectory() as tmp:
+        npz = Path(tmp) / "pairs.npz"
+        make_pairs(npz, n_pairs)
+        runs: dict[str, list[dict]] = {"new": [], "anchor": []}
+        for _ in range(rounds):  # alternate, so both see the same machine load
+            runs["anchor"].append(_worker(old_tree, "pairs", str(npz)))
+            runs["new"].append(_worker(new_tree, "pairs", str(npz)))
+
+    def per_pair(which: str, key: str) -> float:
+        """Median over rounds of the mean over pairs."""
+        return float(np.median([np.mean(r[key]) for r in runs[which]]))
+
+    new, old = runs["new"][0], runs["anchor"][0]
+    n = int(np.mean(new["n_csps"]))
+    row = {
+        "stage": "alignment (frame pair)",
+        "size": f"8 cams 320x240, ~{n} CSPs, {n_pairs} pairs",
+        "time_s": per_pair("new", "wall"),
+        "anchor": f"scipy MINPACK LM, full rows ({ANCHOR_COMMIT})",
+        "anchor_time_s": per_pair("anchor", "wall"),
+        "cpu_s": per_pair("new", "cpu"),
+        "anchor_cpu_s": per_pair("anchor", "cpu"),
+        "max_deg": max(new["deg"]),
+        "max_mm": max(new["mm"]),
+        "anchor_max_deg": max(old["deg"]),
+        "anchor_max_mm": max(old["mm"]),
+    }
+    row["ratio"] = row["anchor_time_s"] / row["time_s"]
+    row["cpu_ratio"] = row["anchor_cpu_s"] / row["cpu_s"]
+    return [row]
+
+
+def pipeline_rows(frames: int) -> list[dict]:
+    with tempfile.TemporaryDirectory() as tmp:
+        old = _worker(anchor_tree(), "pipeline", str(frames), str(Path(tmp) / "anchor"))
+        new = _worker(ROOT, "pipeline", str(frames), str(Path(tmp) / "new"))
+    m, a = new["metrics"], old["metrics"]
+    row = {
+        "stage": f"rigid_sfs pipeline ({frames} frames)",
+        "size": "8 cams 320x240, 1500 CSPs per frame",
+        "time_s": sum(new["nodes"].values()),
+        "anchor": f"same pipeline at {ANCHOR_COMMIT}",
+        "anchor_time_s": sum(old["nodes"].values()),
+        "align_s": new["nodes"]["align"],
+        "anchor_align_s": old["nodes"]["align"],
+    }
+    for key, short in (
+        ("rotation_error_mean_deg", "mean_deg"),
+        ("rotation_error_max_deg", "max_deg"),
+        ("translation_error_mean_mm", "mean_mm"),
+        ("translation_error_max_mm", "max_mm"),
+        ("hull_iou_refined", "iou"),
+    ):
+        row[short], row[f"anchor_{short}"] = m[key], a[key]
+    row["ratio"] = row["anchor_time_s"] / row["time_s"]
+    return [row]
+
+
+def rows(quick: bool) -> list[dict]:
+    """Pair rows (3 pairs x 2 rounds quick, 6 x 3 full) and the pipeline row (8 frames quick, 25 full)."""
+    return pair_rows(3 if quick else 6, 2 if quick else 3) + pipeline_rows(8 if quick else 25)
+
+
+def print_rows(table: list[dict]) -> None:
+    for r in table:
+        print(f"\n{r['stage']}  [{r['size']}]")
+        print(
+            f"  new {r['time_s']:.3f} s   anchor {r['anchor_time_s']:.3f} s   ratio {r['ratio']:.1f}x  ({r['anchor']})"
+        )
+        extra = {k: v for k, v in r.items() if k not in ("stage", "size", "time_s", "anchor", "anchor_time_s", "ratio")}
+        print("  " + "  ".join(f"{k}={v:.4g}" for k, v in extra.items()))
+
+
+# ------------------------------------------------------------------------------ other reports
+def profile_pair() -> None:
+    """cProfile of the new align_pair on one pair, top 15 by own time."""
+    import cProfile
+    import pstats
+
+    with tempfile.TemporaryDirectory() as tmp:
+        npz = Path(tmp) / "pairs.npz"
+        make_pairs(npz, 1)
+        prof = cProfile.Profile(time.process_time)
+        prof.enable()
+        time_pairs(str(npz))
+        prof.disable()
+    pstats.Stats(prof).sort_stats("tottime").print_stats(15)
 
 
 def sequence_report(n_frames: int, width: int, height: int, noise: float) -> None:
     """Per-frame errors of every strategy on a turntable, and refined vs single-frame hull IoU."""
-    from kinehull_plugins.aligner import STRATEGIES, align_sequence
+    from kinehull_plugins.aligner import STRATEGIES, CSPSet, FrameImages, align_sequence
     from kinehull_plugins.evaluation import motion_errors, occupancy_from_inside, volume_iou
     from kinehull_plugins.hull.carving import Grid, carve
     from kinehull_plugins.hull.refined import refined_hull, virtual_cameras
+    from kinehull_plugins.studio.analytic import person_cameras, person_scene, turntable_poses
 
     scene = person_scene()
     cams = person_cameras(8, width, height)
@@ -109,46 +268,25 @@ def sequence_report(n_frames: int, width: int, height: int, noise: float) -> Non
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--sizes", default="320x240,640x480")
-    ap.add_argument("--pairs", type=int, default=3)
-    ap.add_argument("--csps", type=int, default=800, help="surface samples per frame (about 90%% kept)")
-    ap.add_argument("--noise", type=float, default=0.0, help="image noise sigma, colour units")
-    ap.add_argument("--repeat", type=int, default=1, help="best of N timings per pair")
-    ap.add_argument("--variants", default="all", help="comma-separated substrings of variant names, or all")
-    ap.add_argument("--profile", action="store_true", help="cProfile the default variant on the first pair")
-    ap.add_argument("--sequence", type=int, default=0, help="only the turntable report, with this many frames")
-    args = ap.parse_args()
-    if args.sequence:
-        w, h = (int(x) for x in args.sizes.split(",")[0].split("x"))
-        sequence_report(args.sequence, w, h, args.noise)
+    if len(sys.argv) > 2 and sys.argv[1] == "--worker":
+        job, args = sys.argv[2], sys.argv[3:]
+        print(json.dumps(time_pairs(*args) if job == "pairs" else time_pipeline(*args)))
         return
-    chosen = {
-        k: v for k, v in VARIANTS.items() if args.variants == "all" or any(s in k for s in args.variants.split(","))
-    }
-    chosen = {"default (analytic J, lm, cauchy)": {}, **chosen}
-    for size in args.sizes.split(","):
-        w, h = (int(x) for x in size.split("x"))
-        t = time.perf_counter()
-        pairs = make_pairs(w, h, args.pairs, args.csps, args.noise)
-        n = len(pairs[0][0][0][1])
-        setup = time.perf_counter() - t
-        print(f"\n{w}x{h}: {args.pairs} pairs, ~{n} CSPs per frame, 8 cameras (scene setup {setup:.1f} s)")
-        print(f"{'variant':36s} {'s/pair':>8s} {'ratio':>6s} {'nfev':>6s} {'max deg':>8s} {'max mm':>7s}")
-        base = None
-        for name, kw in chosen.items():
-            sec, rot, mm, nfev = run(pairs, kw, args.repeat)
-            base = base or sec
-            print(f"{name:36s} {sec:8.3f} {sec / base:6.2f} {nfev:6.0f} {rot:8.3f} {mm:7.2f}")
-        if args.profile:
-            (f1, c1), (f2, c2) = pairs[0][0]
-            prof = cProfile.Profile()
-            prof.enable()
-            align_pair(c1, f1, c2, f2)
-            prof.disable()
-            s = io.StringIO()
-            pstats.Stats(prof, stream=s).sort_stats("tottime").print_stats(10)
-            print("\n".join(line for line in s.getvalue().splitlines() if line.strip())[:3000])
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="fewer pairs and rounds, an 8-frame pipeline")
+    ap.add_argument("--pairs-only", action="store_true", help="skip the pipeline row")
+    ap.add_argument("--profile", action="store_true", help="only cProfile the new align_pair on one pair")
+    ap.add_argument("--sequence", type=int, default=0, help="only the turntable report, with this many frames")
+    ap.add_argument("--noise", type=float, default=0.0, help="image noise sigma for --sequence")
+    args = ap.parse_args()
+    if args.profile:
+        profile_pair()
+    elif args.sequence:
+        sequence_report(args.sequence, 320, 240, args.noise)
+    elif args.pairs_only:
+        print_rows(pair_rows(3 if args.quick else 6, 2 if args.quick else 3))
+    else:
+        print_rows(rows(args.quick))
 
 
 if __name__ == "__main__":

@@ -36,8 +36,9 @@ class AlignOptions:
     coarse_points: CSPs per frame (evenly spread) fitted at the coarse levels; 0 = all.
     max_iters: LM steps per solve. reweights: solves per level, each re-evaluating the held colour
     weights at the previous result; a level stops early once a solve moves the points less than
-    ``step_tol`` metres (RMS scale). x_tol, f_tol: a solve stops once its step is shorter (metres)
-    or would lower the cost by less than this fraction (``lm.LMSettings``).
+    ``step_tol`` metres (RMS scale; ``step_tol * 2**level`` at coarse levels). x_tol, f_tol: a
+    solve stops once its step is shorter (metres) or would lower the cost by less than this
+    fraction (``lm.LMSettings``).
     visibility: ``"transfer"`` or ``"source"``, see ``visibility.transfer_visibility``.
     min_csps: fewer usable CSPs in a frame raise ValueError naming it.
     """
@@ -80,12 +81,13 @@ DEFAULT_ALIGN = AlignOptions()
 
 @dataclass(frozen=True)
 class SolveRecord:
-    """One LM solve: pyramid level, solve index within it, CSPs used (t1, t2), final cost,
-    residual evaluations, whether a tolerance stopped it."""
+    """One LM solve: pyramid level, solve index within it, CSPs used (t1, t2), how far it moved
+    the points (metres, RMS scale), final cost, residual evaluations, whether a tolerance stopped it."""
 
     level: int
     solve: int
     n_csps: tuple[int, int]
+    step: float
     cost: float
     n_evals: int
     converged: bool
@@ -179,8 +181,12 @@ def _align_pair(
             if level == 0 and solve == 0:
                 info.initial_cost = res.initial_cost
             info.nfev += res.n_evals
-            info.solves.append(SolveRecord(level, solve, (len(s1), len(s2)), res.cost, res.n_evals, res.converged))
-            if np.linalg.norm(res.x) < options.step_tol:
+            step = float(np.linalg.norm(res.x))
+            info.solves.append(
+                SolveRecord(level, solve, (len(s1), len(s2)), step, res.cost, res.n_evals, res.converged)
+            )
+            # Coarse pixels are 2^level times larger, and the finer levels refine the result anyway.
+            if step < options.step_tol * 2**level:
                 break
     info.cost = res.cost
     info.n_residuals = res.n_residuals

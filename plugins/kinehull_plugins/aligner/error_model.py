@@ -118,6 +118,7 @@ class FrameError:
         self.cam = np.tile(np.arange(C), N)  # camera of each (point, camera) pair
         wt = np.asarray(weights, dtype=np.float64).ravel()
         self.sel = np.flatnonzero(wt > 0) if options.use_color else np.zeros(0, np.intp)  # colour pairs
+        self.sel_cam = self.cam[self.sel]
         self.sel_weight = wt[self.sel]
         self.sel_color = np.asarray(colors, dtype=np.float64)[self.sel // C]
         self.color_rows_point = np.repeat(self.sel // C, 3)
@@ -132,7 +133,7 @@ class FrameError:
         front = proj.front
         uv = np.where(front[:, None], proj.uv, 0.0)
         # Extend D beyond the image by the distance to the image (see module docstring).
-        over = uv - uv.clip(0.0, (W - 1.0, H - 1.0))
+        over = uv - uv.clip(0.0, frame.uv_max)
         out_len = np.hypot(over[:, 0], over[:, 1])
         D = bilinear(frame.distance, self.cam, uv, derivative=False).values[:, 0] + out_len
         D[~front] = W + H
@@ -140,27 +141,31 @@ class FrameError:
         # a zero gradient: they are left out, so the rest of the work scales with the contour.
         live = np.flatnonzero(D > 0) if self.compact else np.arange(len(D))
         sa = np.sqrt(opts.alpha)
-        col = bilinear(frame.images, self.cam[sel], uv[sel], gradient)
+        col = bilinear(frame.images, self.sel_cam, uv[sel], gradient)
         # Fade the colour term out beyond the contour, as Eq. 1 switches it off there.
         w = self.sel_weight * np.exp(-((D[sel] / opts.tau) ** 2))
         diff = col.values - self.sel_color
         r = np.concatenate([sa * D[live], (w[:, None] * diff).ravel()])
-        point = np.concatenate([live // C, self.color_rows_point])
-        camera = np.concatenate([live % C, self.color_rows_camera])
+        live_point, live_cam = np.divmod(live, C)
+        point = np.concatenate([live_point, self.color_rows_point])
+        camera = np.concatenate([live_cam, self.color_rows_camera])
         if not gradient:
             return PointResiduals(r, point, camera, len(live), None)
 
-        sil = bilinear(frame.distance, self.cam[live], uv[live])
+        sil = bilinear(frame.distance, live_cam, uv[live])
         assert sil.grad is not None and col.grad is not None
         o, n = over[live], out_len[live, None]
         gD = (sil.grad[:, 0] + np.divide(o, n, out=np.zeros_like(o), where=n > 0)) * front[live, None]  # (L, 2)
         du, dv = proj.derivative(live)
         g_sil = sa * (gD[:, :1] * du + gD[:, 1:] * dv)
-        # d(w f(D) (I - c)) / d uv = w f dI + (I - c) w f' dD, with f' = -2 D / tau^2 f (0 where D = 0).
-        gD_all = np.zeros((len(D), 2))
-        gD_all[live] = gD
-        dw = ((-2 * D[sel] / opts.tau**2) * w)[:, None] * gD_all[sel]
-        g_uv = w[:, None, None] * col.grad + diff[:, :, None] * dw[:, None, :]  # (V, 3 colours, 2)
+        # d(w f(D) (I - c)) / d uv = w f dI + (I - c) w f' dD, with f' = -2 D / tau^2 f, which is 0
+        # where D = 0: only the colour pairs that are also live (outside) get the second term.
+        g_uv = w[:, None, None] * col.grad  # (V, 3 colours, 2)
+        both = np.flatnonzero(D[sel] > 0)
+        if len(both):
+            dD = gD[np.searchsorted(live, sel[both])]  # live is sorted
+            dw = ((-2 * D[sel[both]] / opts.tau**2) * w[both])[:, None] * dD
+            g_uv[both] += diff[both, :, None] * dw[:, None, :]
         du, dv = proj.derivative(sel)
         g_col = g_uv[..., :1] * du[:, None] + g_uv[..., 1:] * dv[:, None]  # (V, 3 colours, 3)
         return PointResiduals(r, point, camera, len(live), np.concatenate([g_sil, g_col.reshape(-1, 3)]))

@@ -93,16 +93,16 @@ class TwoWayProblem:
         if not jacobian:
             return Linearisation(r, None)
         assert fwd.grad is not None and bwd.grad is not None
+        n1 = len(fwd.r)
+        J = np.empty((n1 + len(bwd.r), 6))
         # Forward, per row with gradient g wrt Y: dY/dω = -[b]x R J_r(ω), so dr/dω = (b x g)ᵀ R J_r(ω).
-        Jf = np.empty((len(fwd.r), 6))
-        Jf[:, :3] = cross(b[fwd.point], fwd.grad) @ (R @ right_jacobian(w) / self.rho)
-        Jf[:, 3:] = fwd.grad
+        J[:n1, :3] = cross(b[fwd.point], fwd.grad) @ (R @ right_jacobian(w) / self.rho)
+        J[:n1, 3:] = fwd.grad
         # Backward: Z = R0ᵀ (R(-ω) e + c - t0); with h = R R0 g, dr/dω = (h x e)ᵀ J_r(-ω), dr/dτ = -h.
         h = bwd.grad @ (R @ self.R0).T
-        Jb = np.empty((len(bwd.r), 6))
-        Jb[:, :3] = cross(h, e[bwd.point]) @ (right_jacobian(-w) / self.rho)
-        Jb[:, 3:] = -h
-        return Linearisation(r, np.concatenate([Jf, Jb]))
+        J[n1:, :3] = cross(h, e[bwd.point]) @ (right_jacobian(-w) / self.rho)
+        J[n1:, 3:] = -h
+        return Linearisation(r, J)
 
 
 def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
