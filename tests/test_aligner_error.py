@@ -147,3 +147,10 @@ def test_nan_csps_are_dropped_not_propagated():
     pos[::10] = np.nan
     M, info = align_pair(CSPSet(pos, c1.colors, c1.visible), f1, c2, f2)
     assert np.isfinite(M).all() and info.n_csps[0] == np.isfinite(pos).all(1).sum()
+
+
+def test_spread_subset_takes_every_part_of_the_set():
+    f1, c1 = frame(key(np.eye(4)), "0")
+    sub = c1.spread_subset(100)
+    assert len(sub) == 100 and c1.spread_subset(10**6) is c1
+    np.testing.assert_array_equal(sub.positions[[0, -1]], c1.positions[[0, -1]])  # first and last kept

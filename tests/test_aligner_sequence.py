@@ -12,7 +12,7 @@ def test_turntable_sequence_chain_refine_within_target():
     frames, csps, true, poses, infos, calls = turntable_run(6)
     np.testing.assert_allclose(poses[0], np.eye(4))
     rot, mm = motion_errors(poses, true)
-    assert rot.max() < 0.3 and mm.max() < 3.0, (rot, mm)
+    assert rot.max() < 0.2 and mm.max() < 0.8, (rot, mm)  # 4523a9a: 0.146 deg, 0.38 mm
     assert len(infos) == 10
     assert [c[:2] for c in calls] == [(k, 10) for k in range(1, 11)]  # progress once per alignment
 
