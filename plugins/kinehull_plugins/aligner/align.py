@@ -99,6 +99,7 @@ class AlignInfo:
 
     cost: final robust cost ``sum f² ρ(r²/f²)`` of Eq. 4's residuals at the finest level.
     initial_cost: the same at the start of the finest level (after the coarse levels).
+    n_residuals: residuals of Eq. 4 at the finest level, those inside the silhouette (0) counted.
     rms: sqrt(cost / n_residuals). nfev: residual evaluations over all solves (each also forms J).
     solves: one ``SolveRecord`` per solve, coarsest first. seconds: wall time.
     n_csps: usable CSPs (t1, t2).
@@ -189,8 +190,8 @@ def _align_pair(
             if step < options.step_tol * 2**level:
                 break
     info.cost = res.cost
-    info.n_residuals = res.n_residuals
-    info.rms = float(np.sqrt(res.cost / max(1, res.n_residuals)))
+    info.n_residuals = prob.n_rows
+    info.rms = float(np.sqrt(res.cost / max(1, prob.n_rows)))
     info.success = res.converged
     info.seconds = time.perf_counter() - t_start
     return M, info

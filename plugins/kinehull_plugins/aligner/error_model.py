@@ -102,7 +102,8 @@ class FrameError:
     cameras of ``frame`` (bool visibility works; 0 drops the pair's colour term, see
     ``color_weights``). options: ``ErrorOptions``. compact: leave out the silhouette rows of pairs
     inside the silhouette (r = 0, zero gradient); False keeps all N*C of them, a row layout that does
-    not change with the points (for finite differences).
+    not change with the points (for finite differences). n_rows: N*C + 3V, the residual count with
+    the left-out rows counted (what an RMS divides by).
     """
 
     def __init__(
@@ -114,7 +115,7 @@ class FrameError:
         compact: bool = True,
     ):
         N, C = np.shape(weights)
-        self.frame, self.options, self.n_points, self.compact = frame, options, N, compact
+        self.frame, self.options, self.compact = frame, options, compact
         self.cam = np.tile(np.arange(C), N)  # camera of each (point, camera) pair
         wt = np.asarray(weights, dtype=np.float64).ravel()
         self.sel = np.flatnonzero(wt > 0) if options.use_color else np.zeros(0, np.intp)  # colour pairs
@@ -123,6 +124,7 @@ class FrameError:
         self.sel_color = np.asarray(colors, dtype=np.float64)[self.sel // C]
         self.color_rows_point = np.repeat(self.sel // C, 3)
         self.color_rows_camera = np.repeat(self.sel % C, 3)
+        self.n_rows = N * C + 3 * len(self.sel)  # residuals counting those left out as 0 (for an RMS)
 
     def residuals(self, points: np.ndarray, gradient: bool = True) -> PointResiduals:
         """``PointResiduals`` of the points at positions (N, 3), already moved into the frame's pose."""

@@ -66,7 +66,6 @@ class LMResult:
     cost: float
     initial_cost: float
     n_evals: int
-    n_residuals: int
     converged: bool
 
 
@@ -109,4 +108,4 @@ def levenberg_marquardt(
             nu *= 2
             if lam > 1e10:
                 break
-    return LMResult(x, cost, initial, n_evals, len(r), converged)
+    return LMResult(x, cost, initial, n_evals, converged)

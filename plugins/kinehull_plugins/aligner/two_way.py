@@ -64,6 +64,11 @@ class TwoWayProblem:
             f1, c2.colors, pair_weights(c2, f2, f1, invert(M0), options.tau, visibility), options, compact
         )
 
+    @property
+    def n_rows(self) -> int:
+        """Residuals of Eq. 4 counting the rows left out as 0 (see ``FrameError.n_rows``)."""
+        return self.forward.n_rows + self.backward.n_rows
+
     def motion(self, p: np.ndarray) -> np.ndarray:
         """(4, 4) M(p) = Δ(p) M0."""
         R = rotvec_matrix(p[:3] / self.rho)
