@@ -122,14 +122,16 @@ def time_pairs(npz: str) -> dict:
 
 
 def time_pipeline(frames: str, out_dir: str) -> dict:
-    """Worker: run pipelines/rigid_sfs.toml (this checkout's file) with ``frames`` frames; each
+    """Worker: run pipelines/rigid_sfs.toml (this checkout's file) with ``frames`` frames turning
+    14.4 deg per frame (the 25-frame default's step, so a shorter run has the same pairs); each
     node's wall and the evaluator's metrics."""
     from kinehull.pipeline import load_pipeline
     from kinehull.registry import load_registry
     from kinehull.runner import run_pipeline
 
     registry = load_registry()
-    pipeline, _ = load_pipeline(PIPELINE, registry, [f"source.frames={frames}"])
+    overrides = [f"source.frames={frames}", f"source.motion=turntable:{360 / 25}"]
+    pipeline, _ = load_pipeline(PIPELINE, registry, overrides)
     result = run_pipeline(pipeline, Path(out_dir), registry, log=lambda s: None)
     metrics = result.output("evaluate", "metrics").scalars  # type: ignore[union-attr]
     return {"nodes": {n: node.wall_s for n, node in result.nodes.items()}, "metrics": dict(metrics)}
@@ -176,7 +178,7 @@ def pipeline_rows(frames: int) -> list[dict]:
         new = _worker(ROOT, "pipeline", str(frames), str(Path(tmp) / "new"))
     m, a = new["metrics"], old["metrics"]
     row = {
-        "stage": f"rigid_sfs pipeline ({frames} frames)",
+        "stage": f"rigid_sfs pipeline ({frames} frames, 14.4 deg/frame)",
         "size": "8 cams 320x240, 1500 CSPs per frame",
         "time_s": sum(new["nodes"].values()),
         "anchor": f"same pipeline at {ANCHOR_COMMIT}",
