@@ -134,10 +134,13 @@ class FrameError:
         proj = frame.rig.project(points)
         front = proj.front
         uv = np.where(front[:, None], proj.uv, 0.0)
-        # Extend D beyond the image by the distance to the image (see module docstring).
-        over = uv - uv.clip(0.0, frame.uv_max)
-        out_len = np.hypot(over[:, 0], over[:, 1])
-        D = bilinear(frame.distance, self.cam, uv, derivative=False).values[:, 0] + out_len
+        D = bilinear(frame.distance, self.cam, uv, derivative=False).values[:, 0]
+        # Extend D beyond the image by the distance to the image (see module docstring); usually
+        # every projection is inside, and the three reductions are cheaper than the extension.
+        off_image = uv.min() < 0 or uv[:, 0].max() > frame.uv_max[0] or uv[:, 1].max() > frame.uv_max[1]
+        over = uv - uv.clip(0.0, frame.uv_max) if off_image else None
+        if over is not None:
+            D += np.hypot(over[:, 0], over[:, 1])
         D[~front] = W + H
         # Pairs inside the silhouette (D = 0: most of them near the answer) have a zero residual and
         # a zero gradient: they are left out, so the rest of the work scales with the contour.
@@ -156,8 +159,11 @@ class FrameError:
 
         sil = bilinear(frame.distance, live_cam, uv[live])
         assert sil.grad is not None and col.grad is not None
-        o, n = over[live], out_len[live, None]
-        gD = (sil.grad[:, 0] + np.divide(o, n, out=np.zeros_like(o), where=n > 0)) * front[live, None]  # (L, 2)
+        gD = sil.grad[:, 0] * front[live, None]  # (L, 2) d D / d uv
+        if over is not None:
+            o = over[live]
+            n = np.hypot(o[:, :1], o[:, 1:])
+            gD += np.divide(o, n, out=np.zeros_like(o), where=n > 0)
         du, dv = proj.derivative(live)
         g_sil = sa * (gD[:, :1] * du + gD[:, 1:] * dv)
         # d(w f(D) (I - c)) / d uv = w f dI + (I - c) w f' dD, with f' = -2 D / tau^2 f, which is 0
