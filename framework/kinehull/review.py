@@ -8,10 +8,10 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from kinehull.artifacts import Artifact, Metrics
+from kinehull.artifacts import Artifact, Metrics, MultiViewSequence, SourceFileError
 from kinehull.executor import Executor
 from kinehull.pipeline import PipelineError, apply_overrides, build_pipeline
-from kinehull.recording.mcap_store import RunRecord, read_run
+from kinehull.recording.mcap_store import NotARecordingError, RunRecord, read_run
 from kinehull.registry import Registry
 from kinehull.runner import RunResult, run_pipeline
 
@@ -24,7 +24,10 @@ def open_run(run_dir: Path) -> RunRecord:
     path = Path(run_dir) / "run.mcap"
     if not path.is_file():
         raise ReviewError(f"{path}: no recording here (is {run_dir} a kinehull run directory?)")
-    return read_run(path)
+    try:
+        return read_run(path)
+    except NotARecordingError as exc:
+        raise ReviewError(str(exc)) from None
 
 
 def _short_params(params: dict[str, Any], limit: int = 48) -> str:
@@ -80,6 +83,15 @@ def _metric_outputs(rec: RunRecord) -> list[tuple[str, str, str]]:
     return out
 
 
+def _verify_files(artifact: Artifact | None, context: str) -> None:
+    """A sequence recorded by reference to its files must find them as they were, before anything runs."""
+    if isinstance(artifact, MultiViewSequence) and artifact.files is not None:
+        try:
+            artifact.files.verify()
+        except SourceFileError as exc:
+            raise ReviewError(f"{context}, and {exc}") from None
+
+
 def replay(
     run_dir: Path,
     start: str,
@@ -129,6 +141,7 @@ def replay(
                 outputs[port] = rec.output(name, port)
             except KeyError as exc:
                 raise ReviewError(f"cannot replay from {start!r}: upstream {exc.args[0]}") from None
+            _verify_files(outputs[port], f"cannot replay from {start!r}: {name}.{port} was recorded by reference")
         preloaded[name] = outputs
     result = run_pipeline(
         pipeline, out_dir, registry, executor, preloaded=preloaded, replayed_from=str(run_dir), compression=compression

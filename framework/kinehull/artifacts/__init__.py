@@ -7,13 +7,15 @@ from kinehull.artifacts.hull import VoxelHull
 from kinehull.artifacts.motion import RigidMotions
 from kinehull.artifacts.points import SurfacePoints
 from kinehull.artifacts.rig import CameraRig
-from kinehull.artifacts.sequence import FrameViews, InMemoryFrames, MultiViewSequence
+from kinehull.artifacts.sequence import FileFrames, FrameViews, InMemoryFrames, MultiViewSequence
+from kinehull.artifacts.view_files import SourceFileError, ViewFiles, easymocap_files
 
 __all__ = [
     "ARTIFACT_TYPES",
     "ArrayBundle",
     "Artifact",
     "CameraRig",
+    "FileFrames",
     "FrameViews",
     "GroundTruth",
     "InMemoryFrames",
@@ -21,7 +23,10 @@ __all__ = [
     "MultiViewSequence",
     "Record",
     "RigidMotions",
+    "SourceFileError",
     "SurfacePoints",
+    "ViewFiles",
     "VoxelHull",
     "artifact_type",
+    "easymocap_files",
 ]

@@ -10,7 +10,8 @@ from __future__ import annotations
 
 import json
 import struct
-from typing import Any
+from collections.abc import Callable, Sequence
+from typing import Any, overload
 
 import numpy as np
 
@@ -51,14 +52,23 @@ def encode(meta: dict[str, Any], arrays: dict[str, np.ndarray]) -> bytearray:
     return out
 
 
-def decode(data: bytes | bytearray | memoryview) -> Record:
-    """bytes -> record. Arrays are read-only views into ``data``."""
-    data = memoryview(data)
+def _header(data: memoryview) -> tuple[dict[str, Any], int]:
     if bytes(data[:4]) != MAGIC:
         raise CodecError("not a kinehull record (bad magic)")
     (hlen,) = struct.unpack("<I", data[4:8])
-    header = json.loads(bytes(data[8 : 8 + hlen]))
-    body = data[8 + hlen :]
+    return json.loads(bytes(data[8 : 8 + hlen])), 8 + hlen
+
+
+def decode_meta(data: bytes | bytearray | memoryview) -> dict[str, Any]:
+    """bytes -> the record's meta only (its arrays are not touched)."""
+    return _header(memoryview(data))[0]["meta"]
+
+
+def decode(data: bytes | bytearray | memoryview) -> Record:
+    """bytes -> record. Arrays are read-only views into ``data``."""
+    data = memoryview(data)
+    header, start = _header(data)
+    body = data[start:]
     arrays = {}
     for e in header["arrays"]:
         dtype = np.dtype(e["dtype"])
@@ -67,3 +77,36 @@ def decode(data: bytes | bytearray | memoryview) -> Record:
         count = int(np.prod(e["shape"], dtype=np.int64))
         arrays[e["name"]] = np.frombuffer(body, dtype=dtype, count=count, offset=e["offset"]).reshape(e["shape"])
     return header["meta"], arrays
+
+
+class LazyRecords(Sequence[Record]):
+    """Records decoded when indexed, their metas known up front: an artifact rebuilt from these
+    reads its large arrays only when it needs them.
+
+    metas: one per record; load(i): record i (its meta and arrays).
+    """
+
+    def __init__(self, metas: list[dict[str, Any]], load: Callable[[int], Record]) -> None:
+        self.metas = metas
+        self._load = load
+
+    def __len__(self) -> int:
+        return len(self.metas)
+
+    @overload
+    def __getitem__(self, i: int) -> Record: ...
+
+    @overload
+    def __getitem__(self, i: slice) -> list[Record]: ...
+
+    def __getitem__(self, i: int | slice) -> Record | list[Record]:
+        if isinstance(i, slice):
+            return [self[j] for j in range(*i.indices(len(self)))]
+        if not -len(self) <= i < len(self):
+            raise IndexError(f"record {i} of {len(self)}")
+        return self._load(i % len(self))
+
+
+def metas(records: Sequence[Record]) -> list[dict[str, Any]]:
+    """The metas of ``records``, without decoding the arrays of lazy ones."""
+    return records.metas if isinstance(records, LazyRecords) else [m for m, _ in records]

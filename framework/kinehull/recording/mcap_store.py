@@ -23,11 +23,13 @@ from pathlib import Path
 from typing import Any, BinaryIO, cast
 
 from mcap.exceptions import McapError
-from mcap.reader import StreamReader
-from mcap.records import Channel, Message, Metadata, Schema
+from mcap.records import Channel, Metadata
 from mcap.writer import CompressionType, Writer
 
-from kinehull.artifacts import Artifact, Record, artifact_type, codec
+from kinehull.artifacts import Artifact, artifact_type, codec
+from kinehull.recording.mcap_index import CutShortError, McapFile, MessageRef, NotARecordingError
+
+__all__ = ["McapRecorder", "NotARecordingError", "RunRecord", "iter_outputs", "output_topic", "read_run"]
 
 MESSAGE_ENCODING = "kinehull-record"
 #: Chunk compression. LZ4 is the default: about half zstd's CPU time per chunk of images (10 vs
@@ -105,14 +107,20 @@ class McapRecorder:
 
 @dataclass
 class RunRecord:
-    """What a run's MCAP holds, as read back (also from a file cut short by a killed process)."""
+    """What a run's MCAP holds, as read back (also from a file cut short by a killed process).
+
+    Holds the run and node records and, per channel, where its messages are: an output's records
+    are read from the file when it is asked for, and a large one (a sequence's views) only as far
+    as its artifact reads them.
+    """
 
     run: dict[str, str] = field(default_factory=dict)
     nodes: dict[str, dict[str, Any]] = field(default_factory=dict)
     status: str = "incomplete"
     truncated: bool = False
     channels: dict[str, dict[str, str]] = field(default_factory=dict)
-    _records: dict[str, list[tuple[int | None, Record]]] = field(default_factory=dict)
+    _refs: dict[str, list[MessageRef]] = field(default_factory=dict)
+    _file: McapFile | None = None
 
     def output(self, node: str, port: str) -> Artifact:
         """The artifact recorded for ``node.port`` (only from nodes that finished)."""
@@ -126,47 +134,55 @@ class RunRecord:
 
     def iterations(self, node: str, port: str) -> list[Artifact]:
         topic = output_topic(node, port, True)
-        its = sorted({i for i, _ in self._records.get(topic, []) if i is not None})
+        its = sorted(
+            {r.envelope["iteration"] for r in self._refs.get(topic, []) if r.envelope["iteration"] is not None}
+        )
         return [self._decode(topic, i) for i in its]
 
     def _decode(self, topic: str, iteration: int | None) -> Artifact:
-        if topic not in self._records:
+        if topic not in self._refs:
             raise KeyError(f"no channel {topic} in this recording")
-        records = [r for i, r in self._records[topic] if i == iteration]
-        return artifact_type(self.channels[topic]["artifact"]).from_records(records)
+        refs = [r for r in self._refs[topic] if r.envelope["iteration"] == iteration]
+        return artifact_type(self.channels[topic]["artifact"]).from_records(lazy_records(self._file, refs))
 
     def payloads(self, topic: str) -> list[bytearray]:
-        """The encoded records of a channel, for bit-exact comparisons."""
-        return [codec.encode(m, a) for _, (m, a) in self._records.get(topic, [])]
+        """The encoded records of a channel, for bit-exact comparisons (all in memory: for tests)."""
+        return [codec.encode(*r) for r in lazy_records(self._file, self._refs.get(topic, []))]
+
+
+def lazy_records(file: McapFile | None, refs: list[MessageRef]) -> codec.LazyRecords:
+    """The records of ``refs``, read from ``file`` when indexed."""
+    assert file is not None or not refs
+    return codec.LazyRecords([r.envelope["meta"] for r in refs], lambda i: file.record(refs[i]))  # type: ignore[union-attr]
 
 
 def read_run(path: Path) -> RunRecord:
-    """Read a run's MCAP by streaming it, so a file without summary (killed run) still reads."""
-    out = RunRecord()
+    """Read a run's MCAP by walking it, so a file without summary (killed run) still reads.
+
+    Raises NotARecordingError when ``path`` is no kinehull recording at all (empty, random bytes).
+    """
+    out = RunRecord(_file=McapFile(path))
+    assert out._file is not None
     topics: dict[int, str] = {}
-    with open(path, "rb") as f:
-        try:
-            for record in StreamReader(f, skip_magic=False).records:
-                if isinstance(record, Schema):
-                    continue
-                if isinstance(record, Channel):
-                    topics[record.id] = record.topic
-                    out.channels[record.topic] = dict(record.metadata)
-                elif isinstance(record, Message):
-                    envelope, arrays = codec.decode(record.data)
-                    out._records.setdefault(topics[record.channel_id], []).append(
-                        (envelope["iteration"], (envelope["meta"], arrays))
-                    )
-                elif isinstance(record, Metadata):
-                    if record.name == "kinehull.run":
-                        out.run = dict(record.metadata)
-                    elif record.name == "kinehull.end":
-                        out.status = record.metadata.get("status", "unknown")
-                    elif record.name.startswith("node:"):
-                        out.nodes[record.name[5:]] = {k: json.loads(v) for k, v in record.metadata.items()}
-        except (McapError, EOFError, ValueError, OSError, struct.error) as exc:  # a cut-short file ends mid-record
-            out.truncated = True
-            out.run.setdefault("read_error", str(exc))
+    try:
+        for _, item in out._file.scan():
+            if isinstance(item, Channel):
+                topics[item.id] = item.topic
+                out.channels[item.topic] = dict(item.metadata)
+            elif isinstance(item, MessageRef):
+                out._refs.setdefault(topics[item.channel_id], []).append(item)
+            elif isinstance(item, Metadata):
+                if item.name == "kinehull.run":
+                    out.run = dict(item.metadata)
+                elif item.name == "kinehull.end":
+                    out.status = item.metadata.get("status", "unknown")
+                elif item.name.startswith("node:"):
+                    out.nodes[item.name[5:]] = {k: json.loads(v) for k, v in item.metadata.items()}
+    except NotARecordingError:
+        raise
+    except (CutShortError, McapError, ValueError, OSError, struct.error) as exc:  # a cut-short file ends mid-record
+        out.truncated = True
+        out.run.setdefault("read_error", str(exc))
     return out
 
 

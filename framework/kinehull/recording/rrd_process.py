@@ -33,7 +33,7 @@ import subprocess
 import sys
 import threading
 from pathlib import Path
-from typing import IO, Any
+from typing import Any
 
 #: Seconds the parent waits for a finished run.rrd after the last node (its last stretch, a flush).
 _CLOSE_TIMEOUT_S = 300.0
@@ -169,16 +169,16 @@ class _Job:
     kept and stops further logging; outputs that cannot be drawn are only collected."""
 
     def __init__(self, msg: dict[str, Any]) -> None:
+        from kinehull.recording.mcap_index import McapFile
         from kinehull.recording.rerun_log import RerunRecorder
         from kinehull.recording.rrd_convert import McapToRerun
 
         self.error: str | None = None
-        self._pos = 0
-        self._mcap: IO[bytes] = open(msg["mcap"], "rb")  # noqa: SIM115 - closed in close()
-        self._convert = McapToRerun(RerunRecorder(Path(msg["rrd"]), msg["run_id"]))
+        self._mcap = McapFile(Path(msg["mcap"]))
+        self._convert = McapToRerun(self._mcap, RerunRecorder(Path(msg["rrd"]), msg["run_id"]))
 
     def advance(self, end: int, modules: list[str] | None = None, sys_path: list[str] | None = None) -> None:
-        if self.error is not None or end <= self._pos:
+        if self.error is not None or end <= self._convert.pos:
             return
         sys.path.extend(p for p in sys_path or [] if p not in sys.path)
         for name in modules or []:
@@ -187,12 +187,9 @@ class _Job:
             except Exception:  # its outputs are reported as not drawn
                 continue
         try:
-            self._mcap.seek(self._pos)
-            data = self._mcap.read(end - self._pos)
-            if len(data) != end - self._pos:
-                raise OSError(f"read {len(data)} of the {end - self._pos} bytes flushed to {self._mcap.name}")
-            self._pos = end
-            self._convert.feed(data)
+            self._convert.advance(end)
+            if self._convert.pos != end:
+                raise OSError(f"{self._mcap.path} holds {self._convert.pos} of the {end} bytes flushed to it")
         except Exception as exc:
             self.error = f"writing run.rrd failed: {type(exc).__name__}: {exc}"
 

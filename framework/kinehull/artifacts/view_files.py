@@ -1,0 +1,127 @@
+"""A sequence's views read from files, and recorded by reference to them: per frame and camera a
+colour image and a silhouette mask, with each file's size and SHA-256 so that a replay can tell
+the files it reads are the ones the run read.
+
+Decoding is one rule for every reader (the run, its replay, the rerun writer): a colour image as
+OpenCV decodes it, converted to RGB; a mask as 8-bit grey, silhouette where it exceeds 127.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from kinehull.artifacts.codec import Record
+from kinehull.io import easymocap
+
+#: IMREAD_REDUCED_* flags by factor: JPEG decodes straight to 1/2, 1/4, 1/8 size (DCT scaling).
+_REDUCED = {1: (cv2.IMREAD_COLOR, cv2.IMREAD_GRAYSCALE), 2: (17, 16), 4: (33, 32), 8: (65, 64)}
+DIGEST_BYTES = 32
+
+
+class SourceFileError(ValueError):
+    """A file a sequence is read from is missing, unreadable, or not the one that was recorded."""
+
+
+def digest(data: bytes) -> np.ndarray:
+    """(32,) uint8 SHA-256 of ``data``."""
+    return np.frombuffer(hashlib.sha256(data).digest(), dtype=np.uint8)
+
+
+@dataclass(frozen=True, eq=False)
+class ViewFiles:
+    """images, masks: per frame, per camera, the file's path (absolute). sizes (F, C, 2) int64 and
+    sha256 (F, C, 2, 32) uint8: per view the image's and the mask's, as recorded (None until the
+    sequence is recorded: then they are computed from the files). embed: record the pixels
+    themselves, not these references."""
+
+    images: tuple[tuple[Path, ...], ...]
+    masks: tuple[tuple[Path, ...], ...]
+    embed: bool = False
+    sizes: np.ndarray | None = None
+    sha256: np.ndarray | None = None
+
+    def paths(self, k: int) -> list[tuple[Path, Path]]:
+        return list(zip(self.images[k], self.masks[k]))
+
+    def record(self, k: int) -> Record:
+        """Frame k's reference record: paths in meta; sizes (C, 2), sha256 (C, 2, 32) as arrays."""
+        meta = {"part": "files", "frame": k, "images": [str(p) for p in self.images[k]]}
+        meta["masks"] = [str(p) for p in self.masks[k]]
+        if self.sizes is not None and self.sha256 is not None:
+            return meta, {"size": self.sizes[k], "sha256": self.sha256[k]}
+        sizes, sums = [], []
+        for pair in self.paths(k):
+            data = [_read(p) for p in pair]
+            sizes.append([len(d) for d in data])
+            sums.append([digest(d) for d in data])
+        return meta, {"size": np.array(sizes, dtype=np.int64), "sha256": np.array(sums, dtype=np.uint8)}
+
+    @classmethod
+    def from_records(cls, records: list[Record]) -> ViewFiles:
+        """From the frames' reference records, in frame order."""
+        return cls(
+            tuple(tuple(Path(p) for p in m["images"]) for m, _ in records),
+            tuple(tuple(Path(p) for p in m["masks"]) for m, _ in records),
+            sizes=np.stack([a["size"] for _, a in records]),
+            sha256=np.stack([a["sha256"] for _, a in records]),
+        )
+
+    def read(self, k: int, c: int, which: int) -> bytes:
+        """The bytes of frame k, camera c, image (which=0) or mask (1), checked against the record."""
+        path = self.paths(k)[c][which]
+        data = _read(path)
+        if self.sizes is not None and self.sha256 is not None:
+            if len(data) != self.sizes[k, c, which] or not np.array_equal(digest(data), self.sha256[k, c, which]):
+                raise SourceFileError(
+                    f"{path}: changed since it was recorded ({len(data)} bytes, recorded "
+                    f"{self.sizes[k, c, which]} bytes with another SHA-256)"
+                )
+        return data
+
+    def verify(self) -> None:
+        """Check every file against the record (size first, then content); raises SourceFileError."""
+        if self.sizes is None:
+            return
+        for k in range(len(self.images)):
+            for c, pair in enumerate(self.paths(k)):
+                for which, path in enumerate(pair):
+                    if not path.is_file() or path.stat().st_size != self.sizes[k, c, which]:
+                        raise SourceFileError(f"{path}: missing, or changed since it was recorded")
+        for k in range(len(self.images)):
+            for c in range(len(self.images[k])):
+                self.read(k, c, 0), self.read(k, c, 1)
+
+
+def _read(path: Path) -> bytes:
+    try:
+        return path.read_bytes()
+    except OSError as exc:
+        raise SourceFileError(f"{path}: cannot be read ({exc.strerror or exc})") from None
+
+
+def decode_view(image: bytes, mask: bytes, paths: tuple[Path, Path], factor: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    """File bytes -> (H, W, 3) uint8 RGB image and (H, W) bool silhouette, both reduced by
+    ``factor`` (1, 2, 4 or 8) when asked (for looking at only: JPEG decodes reduced directly)."""
+    img_flag, mask_flag = _REDUCED[factor]
+    img = cv2.imdecode(np.frombuffer(image, np.uint8), img_flag)
+    if img is None:
+        raise SourceFileError(f"{paths[0]}: unreadable image")
+    grey = cv2.imdecode(np.frombuffer(mask, np.uint8), mask_flag)
+    if grey is None:
+        raise SourceFileError(f"{paths[1]}: unreadable mask")
+    return cv2.cvtColor(img, cv2.COLOR_BGR2RGB), grey > 127
+
+
+def easymocap_files(root: Path, cameras: list[str], frames: list[str], embed: bool = False) -> ViewFiles:
+    """The files of ``frames`` x ``cameras`` of a capture in the EasyMocap layout."""
+    root = Path(root).resolve()
+    return ViewFiles(
+        tuple(tuple(easymocap.frame_path(root, "images", c, f) for c in cameras) for f in frames),
+        tuple(tuple(easymocap.frame_path(root, "masks", c, f) for c in cameras) for f in frames),
+        embed,
+    )
