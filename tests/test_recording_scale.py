@@ -4,6 +4,7 @@ images, and files that are no recording at all."""
 
 from __future__ import annotations
 
+import pickle
 import sys
 import weakref
 from pathlib import Path
@@ -118,6 +119,8 @@ def test_recording_and_reading_a_sequence_holds_one_frame_at_a_time(tmp_path, mo
     back.frame(5)
     assert len(reads) == 1 + len(rig)
     assert back.same_as(seq) and loader.most <= 2
+    shipped = pickle.loads(pickle.dumps(back._loader))  # as a process executor sends it
+    assert np.array_equal(shipped(3).images[1], seq.frame(3).images[1])
     mcap_to_rrd(tmp_path / "run.mcap", tmp_path / "run.rrd")  # the .rrd from it reads frame by frame too
     assert (tmp_path / "run.rrd").stat().st_size > 0 and loader.most <= 2
 

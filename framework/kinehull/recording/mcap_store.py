@@ -150,10 +150,21 @@ class RunRecord:
         return [codec.encode(*r) for r in lazy_records(self._file, self._refs.get(topic, []))]
 
 
+@dataclass(frozen=True)
+class _ReadRef:
+    """Record i of ``refs`` from ``file`` (picklable, for process executors)."""
+
+    file: McapFile | None
+    refs: list[MessageRef]
+
+    def __call__(self, i: int) -> codec.Record:
+        assert self.file is not None
+        return self.file.record(self.refs[i])
+
+
 def lazy_records(file: McapFile | None, refs: list[MessageRef]) -> codec.LazyRecords:
     """The records of ``refs``, read from ``file`` when indexed."""
-    assert file is not None or not refs
-    return codec.LazyRecords([r.envelope["meta"] for r in refs], lambda i: file.record(refs[i]))  # type: ignore[union-attr]
+    return codec.LazyRecords([r.envelope["meta"] for r in refs], _ReadRef(file, refs))
 
 
 def read_run(path: Path) -> RunRecord:
