@@ -10,7 +10,8 @@ resident memory (VmHWM) of the run's process and of its rerun writer process, re
 the end of the run (the writer is still alive then, idle for a next run).
 
 The capture is built under /tmp from a few rendered studio frames, hard-linked to make the rest,
-and removed afterwards.
+and removed afterwards. The last column says whether the run recorded the sequence by reference
+to its files or with its pixels (the EasyMocap source decides: see docs/recording.md).
 
     .venv/bin/python benchmarks/bench_recording_scale.py [--frames 10 40 100 400] [--repeats 2]
 """
@@ -107,9 +108,19 @@ def one_run(data: Path, out: Path, record: bool) -> dict:
     return {
         "wall_s": wall,
         **result,
+        "by_reference": record and by_reference(mcap),
         "mcap_mb": mcap.stat().st_size / 2**20 if mcap.exists() else 0.0,
         "rrd_mb": (out / "run.rrd").stat().st_size / 2**20 if (out / "run.rrd").exists() else 0.0,
     }
+
+
+def by_reference(mcap: Path) -> bool:
+    """Whether the run recorded its source's sequence by reference to the files (not its pixels)."""
+    from kinehull.artifacts import MultiViewSequence
+    from kinehull.recording.mcap_store import read_run
+
+    sequence = read_run(mcap).output("source", "sequence")
+    return isinstance(sequence, MultiViewSequence) and sequence.files is not None
 
 
 def measure(frame_counts: list[int], repeats: int) -> list[dict]:
@@ -142,6 +153,7 @@ def measure(frame_counts: list[int], repeats: int) -> list[dict]:
                     "baseline_peak_mb": max(b["run_mb"] for b in baseline),
                     "mcap_mb": recorded[0]["mcap_mb"],
                     "rrd_mb": recorded[0]["rrd_mb"],
+                    "sequence_recorded": "by reference" if recorded[0]["by_reference"] else "pixels",
                 }
             )
             shutil.rmtree(data)
@@ -180,6 +192,7 @@ def main() -> None:
             f"{r['baseline_peak_mb']:.0f}",
             f"{r['mcap_mb']:.1f}",
             f"{r['rrd_mb']:.1f}",
+            r["sequence_recorded"],
         )
         print("  ".join(f"{v:>11}" for v in values), flush=True)
 

@@ -224,7 +224,9 @@ def test_the_viewer_gets_images_of_at_most_640_pixels_with_matching_pinholes(tmp
     assert img.shape == (306, 406, 3) and mask.shape == (306, 406) and mask.all()
 
 
-@pytest.mark.parametrize("content", [b"", b"\x00garbage, not an MCAP file" * 10])
+@pytest.mark.parametrize(
+    "content", [b"", b"\x00garbage, not an MCAP file" * 10, mcap_index.MAGIC + bytes(range(256)) * 4]
+)
 def test_a_file_that_is_no_recording_is_named_and_no_rrd_is_written(tmp_path, content):
     path = tmp_path / "run.mcap"
     path.write_bytes(content)

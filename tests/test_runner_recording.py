@@ -186,12 +186,23 @@ import toy_plugins
 from pathlib import Path
 from kinehull.pipeline import load_pipeline
 from kinehull.registry import load_registry
+from kinehull.recording import rrd_process
 from kinehull.runner import run_pipeline
 
+told = []
+advance = rrd_process.RrdWriter.advance
+
+def advance_and_note(self, end, modules):
+    advance(self, end, modules)
+    told.append(end)
+
 def killed(self, ctx, hull):
-    while b"node:hull" not in Path({out!r}, "run.mcap").read_bytes():  # the recorder thread got there
+    while len(told) < 2:  # the recorder thread wrote the hull node and told the writer process
         time.sleep(0.01)
     os.kill(os.getpid(), signal.SIGKILL)
+
+
+rrd_process.RrdWriter.advance = advance_and_note
 
 
 toy_plugins.Volume.run = killed

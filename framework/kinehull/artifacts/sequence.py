@@ -219,10 +219,13 @@ class MultiViewSequence(Artifact):
             rec.log(f"{base}/image/silhouette", rr.LineStrips2D.from_fields(colors=[255, 64, 64]), static=True)
         # Frames are read once each and sent as columns, a batch of frames per camera at a time: far
         # fewer log calls than one per image, and only a batch of JPEGs held. Decoding dominates
-        # (a 1624x1224 PNG mask: ~6 ms) and OpenCV does it without the GIL: threads, a frame each.
+        # (a 1624x1224 PNG mask: ~6 ms) and OpenCV does it without the GIL: a long sequence, whose
+        # drawing outlasts the stages it overlaps, gets threads, a frame each; a short one keeps to
+        # one thread, not to slow the stage running beside it.
         # (Columns carry only the frame timeline: a sequence recorded per iteration of a composite
         # stage would not get the iteration one; no stage records a sequence per iteration.)
-        with ThreadPoolExecutor(min(8, os.cpu_count() or 1)) as pool:
+        threads = min(8, os.cpu_count() or 1) if len(self) * len(self.rig) >= _THREADED_VIEWS else 1
+        with ThreadPoolExecutor(threads) as pool:
             for start in range(0, len(self), _LOG_BATCH):
                 ks = range(start, min(len(self), start + _LOG_BATCH))
                 frames = list(pool.map(self._viewer_frame, ks))
@@ -245,6 +248,8 @@ class MultiViewSequence(Artifact):
 
 #: Frames per send_columns batch in MultiViewSequence.log_rerun.
 _LOG_BATCH = 32
+#: Views from which log_rerun decodes on several threads.
+_THREADED_VIEWS = 100
 
 
 def preview_size(width: int, height: int) -> tuple[int, tuple[int, int]]:

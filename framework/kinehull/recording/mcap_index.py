@@ -3,7 +3,7 @@ a reference (where its bytes are, and its envelope) that is read back only when 
 
 A reader of a finished, a cut-short (killed run) or a growing file (the rerun writer process reads
 behind the recorder) walks the top-level records from a byte position up to an end; a chunk is
-decompressed to find its messages and forgotten, except the last one, kept for reading back.
+decompressed to find its messages, and the last ones (up to 64 MB) are kept for reading back.
 """
 
 from __future__ import annotations
@@ -12,6 +12,7 @@ import io
 import os
 import struct
 import threading
+from collections import OrderedDict
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -25,6 +26,7 @@ from kinehull.artifacts import Record, codec
 
 MAGIC = b"\x89MCAP0\r\n"
 PROFILE = "kinehull"
+KEEP_BYTES = 64 << 20  # decompressed chunks kept for reading back
 
 
 class NotARecordingError(ValueError):
@@ -64,7 +66,7 @@ def _decompress(body: memoryview) -> memoryview:
 
         return memoryview(zstandard.ZstdDecompressor().decompress(data, max_output_size=size))
     if compression:
-        raise CutShortError(f"unknown chunk compression {compression!r}")
+        raise ValueError(f"unknown chunk compression {compression!r}")
     return data
 
 
@@ -80,7 +82,7 @@ class McapFile:
         self.path = Path(path)
         self._lock = threading.Lock()
         self._file: BinaryIO | None = None
-        self._kept: tuple[int, memoryview] = (-2, memoryview(b""))
+        self._kept: OrderedDict[int, memoryview] = OrderedDict()  # decompressed chunks, newest last
 
     def __getstate__(self) -> dict[str, Any]:
         return {"path": self.path}
@@ -107,12 +109,19 @@ class McapFile:
             raise CutShortError(f"{self.path}: ends at byte {at + len(data)}, inside a record")
         return memoryview(data)
 
-    def _chunk(self, at: int) -> memoryview:
-        """The decompressed records of the chunk at file offset ``at`` (the last one is kept)."""
-        if self._kept[0] != at:
+    def _chunk(self, at: int, length: int | None = None) -> memoryview:
+        """The decompressed records of the chunk at file offset ``at``. The last chunks read are
+        kept, up to KEEP_BYTES: a node's outputs are read back right after they were walked."""
+        if at in self._kept:
+            self._kept.move_to_end(at)
+            return self._kept[at]
+        if length is None:
             (length,) = struct.unpack("<Q", self._read(at + 1, 8))
-            self._kept = (at, _decompress(self._read(at + 9, length)))
-        return self._kept[1]
+        records = self._kept[at] = _decompress(self._read(at + 9, length))
+        kept = sum(len(c) for c in self._kept.values())
+        while kept > KEEP_BYTES and len(self._kept) > 1:
+            kept -= len(self._kept.popitem(last=False)[1])
+        return records
 
     def record(self, ref: MessageRef) -> Record:
         """The record a message holds; its arrays are read-only views of the chunk's bytes."""
@@ -143,6 +152,8 @@ class McapFile:
             if end - pos < 9:
                 raise CutShortError(f"{self.path}: ends at byte {end}, inside a record header")
             opcode, length = struct.unpack("<BQ", self._locked_read(pos, 9))
+            if pos == 8 and opcode != Opcode.HEADER:
+                raise NotARecordingError(f"{self.path}: not a kinehull recording (no MCAP header record)")
             if length > end - pos - 9:
                 raise CutShortError(f"{self.path}: a record at byte {pos} runs past the end ({end})")
             if opcode == Opcode.DATA_END or opcode == Opcode.FOOTER:
@@ -150,14 +161,11 @@ class McapFile:
             at, pos = pos, pos + 9 + length
             if opcode == Opcode.CHUNK:
                 with self._lock:
-                    self._kept = (at, _decompress(self._read(at + 9, length)))
-                    records = self._kept[1]
+                    records = self._chunk(at, length)
                 yield from ((pos, item) for item in self._items(records, at))
             elif opcode in (Opcode.HEADER, Opcode.CHANNEL, Opcode.METADATA, Opcode.MESSAGE):
                 content = self._locked_read(at + 9, length)
                 yield from ((pos, item) for item in self._items_of(opcode, content, at + 9, -1))
-            elif at == 8:
-                raise NotARecordingError(f"{self.path}: not a kinehull recording (no MCAP header record)")
             yield pos, None  # the record's end, also after one that holds nothing for us
         if whole:
             raise CutShortError(f"{self.path}: ends at byte {end} without its summary (the run was killed)")

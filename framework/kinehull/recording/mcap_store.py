@@ -9,7 +9,11 @@ Layout:
 
 Messages use encoding ``kinehull-record`` (see ``kinehull.artifacts.codec``): raw array bytes with
 dtype and shape, no pickle. Each node's metadata is written, and the file flushed, after its
-outputs: a reader trusts only the outputs of nodes whose metadata says ``ok``.
+outputs: a reader trusts only the outputs of nodes whose metadata says ``ok``. A sequence read from
+files is recorded as references to them (``kinehull.artifacts.view_files``), not as pixels.
+
+Reading (``read_run``) walks the file once and keeps where each message is
+(``recording.mcap_index``); an output's records are decoded when it is asked for.
 """
 
 from __future__ import annotations
