@@ -7,7 +7,9 @@ Each run is a subprocess (``python -c`` calling the console script's ``launch.ma
 ``kinehull run`` does), with the real recorder or with a no-op one (the baseline, as in
 bench_recording.py), interleaved. Per run it measures the wall time of the subprocess and the peak
 resident memory (VmHWM) of the run's process and of its rerun writer process, read from /proc at
-the end of the run (the writer is still alive then, idle for a next run).
+the end of the run (the writer is still alive then, idle for a next run), and the CPU seconds
+recording adds in each process (recorded minus baseline run: steadier than wall time on a busy
+machine).
 
 The capture is built under /tmp from a few rendered studio frames, hard-linked to make the rest,
 and removed afterwards. The last column says whether the run recorded the sequence by reference
@@ -35,7 +37,7 @@ WIDTH, HEIGHT, CAMERAS, RENDERED = 1624, 1224, 10, 3
 #: The run, as ``kinehull run`` does it; the no-op recorder swapped in for the baseline. Writes the
 #: peak memory of this process and of its rerun writer processes to argv[1] as JSON.
 DRIVER = r"""
-import json, sys
+import json, os, sys
 from pathlib import Path
 out, record, argv = sys.argv[1], sys.argv[2] == "1", sys.argv[3:]
 sys.argv = ["kinehull", *argv]
@@ -54,8 +56,14 @@ def hwm_mb(pid):
             return int(line.split()[1]) / 1024
     return 0.0
 
-writer_mb = max((hwm_mb(w._proc.pid) for w in rrd_process._idle), default=0.0)
-Path(out).write_text(json.dumps({{"code": code, "run_mb": hwm_mb("self"), "writer_mb": writer_mb}}))
+def cpu_s(pid):
+    fields = Path(f"/proc/{{pid}}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+pids = [w._proc.pid for w in rrd_process._idle]
+stats = {{"code": code, "run_mb": hwm_mb("self"), "run_cpu_s": cpu_s("self")}}
+stats |= {{"writer_mb": max(map(hwm_mb, pids), default=0.0), "writer_cpu_s": sum(map(cpu_s, pids))}}
+Path(out).write_text(json.dumps(stats))
 """
 
 
@@ -151,6 +159,11 @@ def measure(frame_counts: list[int], repeats: int) -> list[dict]:
                     "run_peak_mb": max(r["run_mb"] for r in recorded),
                     "writer_peak_mb": max(r["writer_mb"] for r in recorded),
                     "baseline_peak_mb": max(b["run_mb"] for b in baseline),
+                    # CPU seconds that recording adds (run's process and writer's), steadier than wall time
+                    "run_cpu_s": statistics.median(r["run_cpu_s"] - b["run_cpu_s"] for r, b in zip(recorded, baseline)),
+                    "writer_cpu_s": statistics.median(
+                        r["writer_cpu_s"] - b["writer_cpu_s"] for r, b in zip(recorded, baseline)
+                    ),
                     "mcap_mb": recorded[0]["mcap_mb"],
                     "rrd_mb": recorded[0]["rrd_mb"],
                     "sequence_recorded": "by reference" if recorded[0]["by_reference"] else "pixels",
@@ -192,6 +205,8 @@ def main() -> None:
             f"{r['baseline_peak_mb']:.0f}",
             f"{r['mcap_mb']:.1f}",
             f"{r['rrd_mb']:.1f}",
+            f"{r['run_cpu_s']:.2f}",
+            f"{r['writer_cpu_s']:.2f}",
             r["sequence_recorded"],
         )
         print("  ".join(f"{v:>11}" for v in values), flush=True)

@@ -94,7 +94,8 @@ class ViewFiles:
                         raise SourceFileError(f"{path}: missing, or changed since it was recorded")
         for k in range(len(self.images)):
             for c in range(len(self.images[k])):
-                self.read(k, c, 0), self.read(k, c, 1)
+                for which in (0, 1):
+                    self.read(k, c, which)
 
 
 def _read(path: Path) -> bytes:
