@@ -296,7 +296,7 @@ CASES = [
          mask_edit("01", "000000", lambda m: np.where(m > 0, 0, 255).astype(np.uint8))),
     Case("mask-every-border", cap_run(), 0, r"touches all four image borders",
          mask_edit("03", "000000", lambda m: cv2.rectangle(m.copy(), (0, 0), (63, 47), 255, 1))),
-    Case("mask-unreadable", cap_run("--set", "hull.frame=2"), 1, r"masks/00/000002\.png: mask of camera '00'",
+    Case("mask-unreadable", cap_run("--set", "hull.frame=2"), 1, r"masks/00/000002\.png: unreadable",
          write_bytes("cap/masks/00/000002.png", b"\x89PNG\r\n\x1a\n broken")),
     Case("one-camera", cap_run(), 0, r"only 1 camera: a visual hull from one view is its viewing cone",
          only_cameras("00")),

@@ -120,4 +120,4 @@ def test_bvh_files(material, tmp_path):
 
 def test_recordings(material, tmp_path):
     run = shutil.copytree(material / "run", tmp_path / "run")
-    fuzz(50, run / "run.mcap", lambda: review_text(run), (ReviewError, NotARecordingError), 30)
+    fuzz(80, run / "run.mcap", lambda: review_text(run), (ReviewError, NotARecordingError), 30)

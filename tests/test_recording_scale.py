@@ -216,12 +216,13 @@ def test_the_viewer_gets_images_of_at_most_640_pixels_with_matching_pinholes(tmp
     # A 1624x1224 JPEG on disk is decoded straight to a quarter of its size.
     big = sphere_rig(1, width=1624, height=1224)
     write_calibration(tmp_path / "big", list(big.cameras))
-    write_view(
-        tmp_path / "big", "00", "000000", np.zeros((1224, 1624, 3), np.uint8), np.ones((1224, 1624), bool), ".jpg"
-    )
+    silhouette = np.zeros((1224, 1624), bool)
+    silhouette[200:1000, 400:1200] = True
+    write_view(tmp_path / "big", "00", "000000", np.zeros((1224, 1624, 3), np.uint8), silhouette, ".jpg")
     files = easymocap_files(tmp_path / "big", ["00"], ["000000"])
     ((img, mask),) = MultiViewSequence.from_files(big, ["000000"], files).previews(0)
-    assert img.shape == (306, 406, 3) and mask.shape == (306, 406) and mask.all()
+    assert img.shape == (306, 406, 3) and mask.shape == (306, 406)
+    assert mask[50:250, 100:300].all() and not mask[:40].any()
 
 
 @pytest.mark.parametrize(

@@ -114,3 +114,13 @@ def test_rrd_rebuilds_beside_and_never_over_a_run_file(earlier, tmp_path, capsys
     assert main(["rrd", str(earlier)]) == 0  # its own run.rrd may be rebuilt
     assert (earlier / "run.mcap").read_bytes() == mcap_before
     assert not list(tmp_path.glob(".*.partial"))
+
+
+def test_review_explains_a_run_without_any_node(tmp_path, capsys):
+    from kinehull.recording.mcap_store import McapRecorder
+
+    recorder = McapRecorder(tmp_path / "run.mcap", {"pipeline": "p", "started": "then", "run_id": "1"})
+    recorder.close("failed")
+    assert main(["review", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "status failed" in out and "no node recorded: the run stopped before its first node finished" in out

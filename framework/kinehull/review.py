@@ -44,6 +44,14 @@ def review_text(run_dir: Path) -> str:
     ]
     if rec.run.get("replayed_from"):
         lines.append(f"replayed from {rec.run['replayed_from']}")
+    if not rec.nodes:
+        why = rec.run.get("read_error") if rec.truncated else None
+        lines.append(
+            "no node recorded: the run stopped before its first node finished"
+            + (f" ({why})" if why else "")
+            + "; its pipeline is in pipeline.toml beside run.mcap"
+        )
+        return "\n".join(lines)
     header = ("node", "variant", "params", "status", "wall s", "peak MB", "outputs")
     rows = []
     for name, info in rec.nodes.items():

@@ -3,7 +3,7 @@ colour image and a silhouette mask, with each file's size and SHA-256 so that a 
 the files it reads are the ones the run read.
 
 Decoding is one rule for every reader (the run, its replay, the rerun writer): a colour image as
-OpenCV decodes it, converted to RGB; a mask as 8-bit grey, silhouette where it exceeds 127.
+OpenCV decodes it, converted to RGB; a mask by the rule of ``kinehull.io.silhouettes``.
 """
 
 from __future__ import annotations
@@ -16,14 +16,16 @@ import cv2
 import numpy as np
 
 from kinehull.artifacts.codec import Record
+from kinehull.errors import InputError
 from kinehull.io import easymocap
+from kinehull.io.silhouettes import MaskError, decode_mask
 
 #: IMREAD_REDUCED_* flags by factor: JPEG decodes straight to 1/2, 1/4, 1/8 size (DCT scaling).
 _REDUCED = {1: (cv2.IMREAD_COLOR, cv2.IMREAD_GRAYSCALE), 2: (17, 16), 4: (33, 32), 8: (65, 64)}
 DIGEST_BYTES = 32
 
 
-class SourceFileError(ValueError):
+class SourceFileError(InputError):
     """A file a sequence is read from is missing, unreadable, or not the one that was recorded."""
 
 
@@ -112,10 +114,11 @@ def decode_view(image: bytes, mask: bytes, paths: tuple[Path, Path], factor: int
     img = cv2.imdecode(np.frombuffer(image, np.uint8), img_flag)
     if img is None:
         raise SourceFileError(f"{paths[0]}: unreadable image")
-    grey = cv2.imdecode(np.frombuffer(mask, np.uint8), mask_flag)
-    if grey is None:
-        raise SourceFileError(f"{paths[1]}: unreadable mask")
-    return cv2.cvtColor(img, cv2.COLOR_BGR2RGB), grey > 127
+    try:
+        silhouette = decode_mask(mask, cv2.IMREAD_UNCHANGED if factor == 1 else mask_flag).silhouette
+    except MaskError as exc:
+        raise SourceFileError(f"{paths[1]}: {exc}") from None
+    return cv2.cvtColor(img, cv2.COLOR_BGR2RGB), silhouette
 
 
 def easymocap_files(root: Path, cameras: list[str], frames: list[str], embed: bool = False) -> ViewFiles:

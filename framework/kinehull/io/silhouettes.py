@@ -73,9 +73,19 @@ def to_silhouette(raw: np.ndarray) -> MaskReading:
     return reading
 
 
-def read_mask(path: Path) -> MaskReading:
-    """Decode and read one mask file. Raises MaskError (unreadable, or see ``to_silhouette``)."""
-    raw = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+def decode_mask(data: bytes, flag: int = cv2.IMREAD_UNCHANGED) -> MaskReading:
+    """A mask file's bytes -> its silhouette (``flag``: e.g. a reduced-size decode for viewing).
+    Raises MaskError (undecodable, or see ``to_silhouette``)."""
+    raw = cv2.imdecode(np.frombuffer(data, np.uint8), flag)
     if raw is None:
         raise MaskError("unreadable image")
     return to_silhouette(raw)
+
+
+def read_mask(path: Path) -> MaskReading:
+    """Read one mask file. Raises MaskError (unreadable, or see ``to_silhouette``)."""
+    try:
+        data = Path(path).read_bytes()
+    except OSError as exc:
+        raise MaskError(f"cannot be read ({exc.strerror or exc})") from None
+    return decode_mask(data)

@@ -117,7 +117,13 @@ class McapFile:
             return self._kept[at]
         if length is None:
             (length,) = struct.unpack("<Q", self._read(at + 1, 8))
-        records = self._kept[at] = _decompress(self._read(at + 9, length))
+        try:
+            records = _decompress(self._read(at + 9, length))
+        except (RuntimeError, UnicodeDecodeError, struct.error, MemoryError) as exc:  # lz4/zstd say RuntimeError
+            raise CutShortError(
+                f"{self.path}: damaged at byte {at} (a chunk that does not decompress: {exc})"
+            ) from None
+        self._kept[at] = records
         kept = sum(len(c) for c in self._kept.values())
         while kept > KEEP_BYTES and len(self._kept) > 1:
             kept -= len(self._kept.popitem(last=False)[1])

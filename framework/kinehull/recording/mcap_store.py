@@ -46,10 +46,6 @@ def output_topic(node: str, port: str, iterations: bool = False) -> str:
     return f"/{node}/iterations/{port}" if iterations else f"/{node}/{port}"
 
 
-class NotARecordingError(ValueError):
-    """A file that is not a kinehull MCAP recording at all (empty, another format)."""
-
-
 class McapRecorder:
     """Writes artifacts and run/node records into ``path``, flushing after every node."""
 
@@ -188,7 +184,7 @@ def read_run(path: Path) -> RunRecord:
             if isinstance(item, Channel):
                 topics[item.id] = item.topic
                 out.channels[item.topic] = dict(item.metadata)
-            elif isinstance(item, MessageRef):
+            elif isinstance(item, MessageRef) and item.channel_id in topics:  # else damaged: no channel
                 out._refs.setdefault(topics[item.channel_id], []).append(item)
             elif isinstance(item, Metadata):
                 if item.name == "kinehull.run":

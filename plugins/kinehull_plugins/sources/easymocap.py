@@ -4,29 +4,15 @@ from __future__ import annotations
 
 import json
 from collections.abc import Sequence
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 from pydantic import Field
 
-from kinehull.artifacts import CameraRig, FrameViews, GroundTruth, MultiViewSequence
+from kinehull.artifacts import CameraRig, GroundTruth, MultiViewSequence, easymocap_files
 from kinehull.geometry.camera import Camera
 from kinehull.io import easymocap
 from kinehull.stage import Context, Params, Port, Stage
-
-
-@dataclass(frozen=True)
-class DiskFrames:
-    """Loads one frame of every camera from disk (picklable for process executors)."""
-
-    root: Path
-    rig: CameraRig
-    frames: tuple[str, ...]
-
-    def __call__(self, k: int) -> FrameViews:
-        views = [easymocap.read_view(self.root, cam, self.frames[k]) for cam in self.rig.cameras]
-        return FrameViews(tuple(v[0] for v in views), tuple(v[1] for v in views))
 
 
 def read_ground_truth(root: Path) -> GroundTruth | None:
@@ -93,6 +79,11 @@ class EasyMocapParams(Params):
     step: int = Field(1, ge=1, description="take every step-th frame")
     cameras: list[str] | None = Field(None, description="camera names to use (None: all in intri.yml)")
     skip_incomplete: bool = Field(False, description="drop frames that some camera lacks (else: an error)")
+    embed: bool = Field(
+        False,
+        description="record the pixels in run.mcap (else references to the files: paths, sizes, SHA-256, "
+        "checked on replay)",
+    )
 
 
 class EasyMocapSource(Stage):
@@ -127,8 +118,8 @@ class EasyMocapSource(Stage):
         easymocap.check_file_sizes(root, cameras, frames)
         for note in first_frame_notes(root, cameras, frames[0]):
             ctx.warn(note)
-        loader = DiskFrames(root, rig, tuple(frames))
+        sequence = MultiViewSequence.from_files(rig, frames, easymocap_files(root, rig.names, frames, embed=p.embed))
         gt = read_ground_truth(root)
         if gt is not None:
             gt = select_frames(gt, frames, root / "ground_truth")
-        return {"sequence": MultiViewSequence(rig, frames, loader), "ground_truth": gt}
+        return {"sequence": sequence, "ground_truth": gt}
