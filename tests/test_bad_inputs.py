@@ -178,6 +178,13 @@ def inverted_camera(root: Path) -> None:
     matrix_edit("extri.yml", "R_01", lambda r: cv2.Rodrigues(flip @ cv2.Rodrigues(r)[0])[0])(root)
 
 
+def run_then(root: Path, spoil: Callable[[Path], None]) -> None:
+    """A run of this case's own capture (recorded by reference to its files), then the spoiling."""
+    shutil.rmtree(root / "run")
+    assert main(["run", "visual_hull", "--data", str(root / "cap"), "--out", str(root / "run"), *RES]) == 0
+    spoil(root)
+
+
 BVH = """HIERARCHY
 ROOT Hips
 {
@@ -252,6 +259,9 @@ CASES = [
     Case("review-random-bytes", ["review", "{root}/junk"], 2, r"not a kinehull recording",
          lambda root: write_bytes("junk/run.mcap", b"\x89MCAP0\r\n" + bytes(300))((root / "junk").mkdir() or root)),
     Case("review-missing", ["review", "{root}/nothing"], 2, r"nothing"),
+    Case("replay-changed-source-file", ["replay", "{run}", "--from", "hull", "--out", "{root}/r2"], 2,
+         r"images/02/000000\.png: changed since it was recorded",
+         lambda root: run_then(root, image_resize("02", "000000"))),
     Case("replay-unknown-node", ["replay", "{run}", "--from", "hul", "--out", "{root}/r2"], 2, r"no such node"),
     # calibration
     Case("data-missing", ["run", "visual_hull", "--data", "{root}/nope", "--out", "{run}", *RES], 1,
@@ -349,6 +359,7 @@ def test_bad_input(case: Case, good: Path, tmp_path: Path, capsys):
     shutil.copytree(good / "run", tmp_path / "run")
     if case.spoil is not None:
         case.spoil(tmp_path)
+    capsys.readouterr()  # what spoiling printed is not what the case says
     before = checksums(tmp_path)
     fill = {"root": str(tmp_path), "cap": str(tmp_path / "cap"), "run": str(tmp_path / "run")}
     code = main([a.format(**fill) for a in case.argv])

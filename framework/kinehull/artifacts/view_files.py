@@ -92,8 +92,12 @@ class ViewFiles:
         for k in range(len(self.images)):
             for c, pair in enumerate(self.paths(k)):
                 for which, path in enumerate(pair):
-                    if not path.is_file() or path.stat().st_size != self.sizes[k, c, which]:
-                        raise SourceFileError(f"{path}: missing, or changed since it was recorded")
+                    if not path.is_file():
+                        raise SourceFileError(f"{path}: missing (it was recorded by reference)")
+                    if (size := path.stat().st_size) != self.sizes[k, c, which]:
+                        raise SourceFileError(
+                            f"{path}: changed since it was recorded ({size} bytes, recorded {self.sizes[k, c, which]})"
+                        )
         for k in range(len(self.images)):
             for c in range(len(self.images[k])):
                 for which in (0, 1):
