@@ -30,6 +30,7 @@ class NullRecorder:
     """Stands in for RunRecorder: records nothing."""
 
     warnings: list[str] = []
+    rrd_pid = None
 
     def __init__(self, out_dir: Path, run_meta: dict, compression: str = "lz4") -> None:
         pass

@@ -37,7 +37,7 @@ WIDTH, HEIGHT, CAMERAS, RENDERED = 1624, 1224, 10, 3
 #: The run, as ``kinehull run`` does it; the no-op recorder swapped in for the baseline. Writes the
 #: peak memory of this process and of its rerun writer processes to argv[1] as JSON.
 DRIVER = r"""
-import json, os, sys
+import json, os, sys, time
 from pathlib import Path
 out, record, argv = sys.argv[1], sys.argv[2] == "1", sys.argv[3:]
 sys.argv = ["kinehull", *argv]
@@ -49,6 +49,7 @@ if not record:
     from bench_recording import NullRecorder
     kinehull.runner.RunRecorder = NullRecorder
 code = launch.main()
+returned_at = time.time()
 
 def hwm_mb(pid):
     for line in Path(f"/proc/{{pid}}/status").read_text().splitlines():
@@ -60,9 +61,16 @@ def cpu_s(pid):
     fields = Path(f"/proc/{{pid}}/stat").read_text().rsplit(")", 1)[1].split()
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
-pids = [w._proc.pid for w in rrd_process._idle]
-stats = {{"code": code, "run_mb": hwm_mb("self"), "run_cpu_s": cpu_s("self")}}
-stats |= {{"writer_mb": max(map(hwm_mb, pids), default=0.0), "writer_cpu_s": sum(map(cpu_s, pids))}}
+stats = {{"code": code, "run_mb": hwm_mb("self"), "run_cpu_s": cpu_s("self"), "returned_at": returned_at}}
+# The console command leaves its writer to finish run.rrd: wait for it, and take its peak memory
+# and CPU time from the kernel's account of the exited child.
+idle = [w._proc.pid for w in rrd_process._idle]
+writer_mb, writer_cpu = [hwm_mb(pid) for pid in idle], [cpu_s(pid) for pid in idle]
+for pid in rrd_process.detached:
+    _, _, usage = os.wait4(pid, 0)
+    writer_mb.append(usage.ru_maxrss / 1024)
+    writer_cpu.append(usage.ru_utime + usage.ru_stime)
+stats |= {{"writer_mb": max(writer_mb, default=0.0), "writer_cpu_s": sum(writer_cpu), "ready_at": time.time()}}
 Path(out).write_text(json.dumps(stats))
 """
 
@@ -106,15 +114,16 @@ def one_run(data: Path, out: Path, record: bool) -> dict:
     driver = DRIVER.format(bench=str(Path(__file__).parent))
     cmd = [sys.executable, "-c", driver, str(stats), "1" if record else "0"]
     cmd += ["run", str(PIPELINE), "--data", str(data), "--out", str(out)]
-    t0 = time.perf_counter()
+    t0 = time.time()
     proc = subprocess.run(cmd, capture_output=True, text=True)
-    wall = time.perf_counter() - t0
     if proc.returncode != 0:
         raise RuntimeError(f"run failed ({proc.returncode}):\n{proc.stderr[-3000:]}")
     result = json.loads(stats.read_text())
     mcap = out / "run.mcap"
     return {
-        "wall_s": wall,
+        # until the command returns (the user has the run); and until run.rrd is complete too
+        "wall_s": result["returned_at"] - t0,
+        "rrd_ready_s": result["ready_at"] - t0,
         **result,
         "by_reference": record and by_reference(mcap),
         "mcap_mb": mcap.stat().st_size / 2**20 if mcap.exists() else 0.0,
@@ -156,6 +165,10 @@ def measure(frame_counts: list[int], repeats: int) -> list[dict]:
                     "anchor_time_s": base_s,
                     "ratio": base_s / rec_s,
                     "overhead": (rec_s - base_s) / rec_s,
+                    "rrd_ready_s": statistics.median(r["rrd_ready_s"] for r in recorded),
+                    "note": f"run.rrd complete after {statistics.median(r['rrd_ready_s'] for r in recorded):.2f} s; "
+                    f"peak {max(r['run_mb'] for r in recorded):.0f} MB run + "
+                    f"{max(r['writer_mb'] for r in recorded):.0f} MB writer",
                     "run_peak_mb": max(r["run_mb"] for r in recorded),
                     "writer_peak_mb": max(r["writer_mb"] for r in recorded),
                     "baseline_peak_mb": max(b["run_mb"] for b in baseline),
@@ -192,6 +205,10 @@ def main() -> None:
         "baseline MB",
         "mcap MB",
         "rrd MB",
+        "run CPU+",
+        "writer CPU+",
+        "rrd ready s",
+        "sequence",
     )
     print("  ".join(f"{h:>11}" for h in header))
     for r in measure(args.frames, args.repeats):
@@ -207,6 +224,7 @@ def main() -> None:
             f"{r['rrd_mb']:.1f}",
             f"{r['run_cpu_s']:.2f}",
             f"{r['writer_cpu_s']:.2f}",
+            f"{r['rrd_ready_s']:.2f}",
             r["sequence_recorded"],
         )
         print("  ".join(f"{v:>11}" for v in values), flush=True)

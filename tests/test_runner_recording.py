@@ -86,11 +86,13 @@ def test_console_script_starts_the_rerun_writer_first_for_recording_commands(mon
     from kinehull import launch
     from kinehull.recording import rrd_process
 
-    started = []
+    started, background = [], []
     monkeypatch.setattr(rrd_process, "prestart", lambda: started.append(True))
+    monkeypatch.setattr(rrd_process, "finish_in_background", lambda: background.append(True))
     monkeypatch.setattr(kinehull.cli, "main", lambda: 0)
     monkeypatch.setattr("sys.argv", ["kinehull", command])
     assert launch.main() == 0 and bool(started) == starts
+    assert bool(background) == starts  # a one-shot recording command leaves run.rrd to its writer
 
 
 def test_a_dead_rerun_writer_process_fails_the_run_but_not_the_mcap(registry, toy_pipeline_file, tmp_path, monkeypatch):

@@ -14,6 +14,7 @@ from kinehull import __version__
 from kinehull.executor import make_executor
 from kinehull.io.easymocap import CaptureError
 from kinehull.pipeline import Pipeline, PipelineError, load_pipeline
+from kinehull.recording import rrd_lock
 from kinehull.recording.mcap_store import NotARecordingError
 from kinehull.recording.rrd_convert import mcap_to_rrd
 from kinehull.recording.writer import RecordingError
@@ -130,6 +131,8 @@ def cmd_rrd(args: argparse.Namespace, registry: Registry) -> int:
         raise ReviewError(f"{mcap}: no kinehull recording here")
     out = Path(args.out) if args.out else run / "run.rrd"
     check_rrd_target(run, out)
+    if rrd_lock.being_written(out):
+        raise RunDirError(f"{out}: the rerun writer is still finishing it; wait (kinehull view {run} waits for it)")
     # Written aside and moved into place, so a failure never leaves half a file where a good one was.
     partial = out.with_name(f".{out.name}.partial")
     try:
@@ -147,6 +150,7 @@ def cmd_view(args: argparse.Namespace, registry: Registry) -> int:
     rrd = Path(args.run) / "run.rrd"
     if not rrd.is_file():
         raise ReviewError(f"{rrd}: no rerun recording here")
+    rrd_lock.wait_until_written(rrd, lambda: print(f"waiting for the rerun writer to finish {rrd} ..."))
     web = args.web or not has_display()
     cmd = view_command(rrd, web, args.port)
     if args.print_only:

@@ -15,6 +15,8 @@ def main() -> int:
         from kinehull.recording import rrd_process
 
         rrd_process.prestart()
+        # This process ends with its run: run.rrd is finished by the writer after it has gone.
+        rrd_process.finish_in_background()
     from kinehull.cli import main as cli_main
 
     return cli_main()

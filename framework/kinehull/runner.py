@@ -169,6 +169,8 @@ def run_pipeline(
                         results[name].record_s = seconds
                 for text in recorder.warnings:
                     log(f"warning: run.rrd: {text}")
+                if recorder.rrd_pid is not None:
+                    log(f"run.rrd: being finished by the rerun writer (pid {recorder.rrd_pid}); view waits for it")
     return RunResult(out_dir, results)
 
 

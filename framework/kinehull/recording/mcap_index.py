@@ -96,6 +96,11 @@ class McapFile:
                 self._file.close()
                 self._file = None
 
+    def open(self) -> None:
+        """Open the file now (else on the first read): reads then go through the descriptor."""
+        with self._lock:
+            self._open()
+
     def _open(self) -> BinaryIO:
         if self._file is None:
             self._file = open(self.path, "rb")  # noqa: SIM115 - closed in close()

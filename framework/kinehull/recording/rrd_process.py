@@ -35,6 +35,8 @@ import threading
 from pathlib import Path
 from typing import Any
 
+from kinehull.recording import rrd_lock
+
 #: Seconds the parent waits for a finished run.rrd after the last node (its last stretch, a flush).
 _CLOSE_TIMEOUT_S = 300.0
 
@@ -101,6 +103,23 @@ class RrdWriter:
         if self._proc.stdout is not None:
             self._proc.stdout.close()
 
+    def detach(self) -> None:
+        """After ``request_close``: leave the child to finish ``run.rrd`` and exit on its own (it
+        holds the file's lock until then, see ``rrd_lock``). Waits only until the child has the
+        run's files open, so that the run's folder may be moved into place from now on."""
+        reply = self._reply()
+        if reply.get("opened"):
+            raise RrdWriterError(reply["opened"])
+        for pipe in (self._proc.stdin, self._proc.stdout):
+            if pipe is not None:
+                with contextlib.suppress(OSError):
+                    pipe.close()
+        detached.append(self._proc.pid)
+
+    @property
+    def pid(self) -> int:
+        return self._proc.pid
+
     def request_close(self, end: int) -> None:
         """Ask the child to log up to byte ``end`` and finish ``run.rrd``; ``wait_closed`` waits for it."""
         self._send("close", end=end)
@@ -115,13 +134,19 @@ class RrdWriter:
             if not ready:
                 self._proc.kill()
                 raise RrdWriterError(f"the rerun writer process did not finish run.rrd within {timeout_s:.0f} s")
-        line = stdout.readline()
-        if not line:
-            raise self._died()
-        reply = json.loads(line)
+        reply = self._reply()
+        while "opened" in reply:
+            reply = self._reply()
         if reply["error"]:
             raise RrdWriterError(reply["error"])
         return list(reply["warnings"])
+
+    def _reply(self) -> dict[str, Any]:
+        assert self._proc.stdout is not None
+        line = self._proc.stdout.readline()
+        if not line:
+            raise self._died()
+        return json.loads(line)
 
 
 _idle: list[RrdWriter] = []
@@ -157,6 +182,25 @@ def release(writer: RrdWriter) -> None:
         _idle.append(writer)
 
 
+_background = False
+
+
+def finish_in_background(on: bool = True) -> None:
+    """For a process that exits after its run (the ``kinehull`` console command): a run's
+    ``close`` then returns once ``run.mcap`` is complete and leaves its writer to finish
+    ``run.rrd``, instead of waiting for it. Ignored where files cannot be locked (Windows)."""
+    global _background
+    _background = on and rrd_lock.SUPPORTED
+
+
+def in_background() -> bool:
+    return _background
+
+
+#: Writer processes left to finish a run.rrd (pids), for a caller that wants to wait for them.
+detached: list[int] = []
+
+
 def prestart() -> None:
     """Start a writer process now if none is idle, so that its start-up overlaps the caller's."""
     with _idle_lock:
@@ -174,7 +218,9 @@ class _Job:
         from kinehull.recording.rrd_convert import McapToRerun
 
         self.error: str | None = None
+        self._lock = rrd_lock.hold(Path(msg["rrd"]))  # held until the file is complete
         self._mcap = McapFile(Path(msg["mcap"]))
+        self._mcap.open()  # by descriptor from now on: the run's folder may be moved meanwhile
         self._convert = McapToRerun(self._mcap, RerunRecorder(Path(msg["rrd"]), msg["run_id"]))
 
     def advance(self, end: int, modules: list[str] | None = None, sys_path: list[str] | None = None) -> None:
@@ -199,6 +245,8 @@ class _Job:
             self._convert.rrd.close()
         except Exception as exc:
             self.error = self.error or f"closing run.rrd failed: {type(exc).__name__}: {exc}"
+        finally:
+            rrd_lock.release(self._lock)
         return {"error": self.error, "warnings": self._convert.problems}
 
 
@@ -219,13 +267,16 @@ def main() -> None:
                 job = _Job(msg)
             except Exception as exc:  # reported at close
                 result["error"] = f"opening run.rrd failed: {type(exc).__name__}: {exc}"
+            with contextlib.suppress(OSError):  # the files are open (by descriptor) from here on
+                reply.write(json.dumps({"opened": result["error"]}) + "\n")
         elif msg["op"] == "advance" and job is not None:
             job.advance(msg["end"], msg["modules"], msg["sys_path"])
         elif msg["op"] == "close":
             if job is not None:
                 job.advance(msg["end"])
                 result = job.close()
-            reply.write(json.dumps(result) + "\n")
+            with contextlib.suppress(OSError):  # a parent that left us to finish in the background
+                reply.write(json.dumps(result) + "\n")
             job = None
     if job is not None:  # the parent is gone: finish what it told us about
         job.close()

@@ -36,6 +36,7 @@ class RunRecorder:
         self._rrd_error: RrdWriterError | None = None  # kept apart: the MCAP goes on without the .rrd
         self._flushed = 0  # run.mcap is complete up to this byte
         self.warnings: list[str] = []  # from the rerun writer: outputs it could not draw
+        self.rrd_pid: int | None = None  # the writer left to finish run.rrd in the background
         self._out_dir = out_dir
         try:
             self.rrd = rrd_process.acquire()
@@ -99,23 +100,20 @@ class RunRecorder:
 
     def close(self, status: str) -> dict[str, float]:
         """Drain the queue, finish both files; returns recording seconds per node. Outputs that
-        could not be drawn in the ``.rrd`` are left in ``warnings``."""
+        could not be drawn in the ``.rrd`` are left in ``warnings``. When the process finishes
+        ``.rrd`` files in the background (``rrd_process.finish_in_background``), this returns once
+        ``run.mcap`` is complete, and ``rrd_pid`` names the writer still finishing ``run.rrd``."""
         self._jobs.put(None)
         self._thread.join()
-        healthy = False
+        if not hasattr(self, "mcap"):  # opening failed: nothing to finish
+            self.rrd.shutdown()
+            raise RecordingError(f"opening the recordings failed: {self._error}") from self._error
         try:
-            if not hasattr(self, "mcap"):  # opening failed: nothing to finish
-                raise RecordingError(f"opening the recordings failed: {self._error}") from self._error
             # The .rrd needs nothing after the last node's record: it is finished beside the MCAP's summary.
             self._to_rrd(lambda: self.rrd.request_close(self._flushed))
             self.mcap.close(status if self._error is None else "failed")
-            self._to_rrd(lambda: self.warnings.extend(self.rrd.wait_closed()))
-            healthy = self._rrd_error is None
         finally:
-            if healthy:
-                rrd_process.release(self.rrd)
-            else:  # in an unknown state: not for another run
-                self.rrd.shutdown()
+            self._finish_rrd()
         if self._error is not None:
             raise RecordingError(str(self._error)) from self._error
         if self._rrd_error is not None:
@@ -123,3 +121,15 @@ class RunRecorder:
                 f"{self._rrd_error}; run.mcap is complete, rebuild run.rrd with: kinehull rrd {self._out_dir}"
             ) from self._rrd_error
         return dict(self._record_s)
+
+    def _finish_rrd(self) -> None:
+        if self._rrd_error is None and rrd_process.in_background():
+            self._to_rrd(self.rrd.detach)
+            if self._rrd_error is None:
+                self.rrd_pid = self.rrd.pid
+                return
+        self._to_rrd(lambda: self.warnings.extend(self.rrd.wait_closed()))
+        if self._rrd_error is None:
+            rrd_process.release(self.rrd)
+        else:  # in an unknown state: not for another run
+            self.rrd.shutdown()
