@@ -48,18 +48,23 @@ def _open(path: Path) -> cv2.FileStorage:
     return fs
 
 
-def _read_matrix(fs: cv2.FileStorage, key: str, path: Path, size: int) -> np.ndarray:
-    """The numbers under ``key``, flattened; ``size`` of them or an error naming file and key."""
-    node = fs.getNode(key)
-    if node.empty():
-        raise CaptureError(f"{path}: missing '{key}'")
+def _numbers(node: cv2.FileNode, key: str, path: Path) -> np.ndarray:
+    """The numbers of the matrix ``node`` (found under ``key``), flattened."""
     try:
         mat = node.mat()
     except cv2.error:
         raise CaptureError(f"{path}: '{key}' is not a numeric matrix") from None
     if mat is None:
         raise CaptureError(f"{path}: '{key}' is not a matrix (an !!opencv-matrix with rows, cols, dt, data)")
-    values = np.asarray(mat, dtype=np.float64).ravel()
+    return np.asarray(mat, dtype=np.float64).ravel()
+
+
+def _read_matrix(fs: cv2.FileStorage, key: str, path: Path, size: int) -> np.ndarray:
+    """The numbers under ``key``, flattened; ``size`` of them or an error naming file and key."""
+    node = fs.getNode(key)
+    if node.empty():
+        raise CaptureError(f"{path}: missing '{key}'")
+    values = _numbers(node, key, path)
     if values.size != size:
         raise CaptureError(f"{path}: '{key}' has {values.size} numbers, expected {size}")
     return values
@@ -88,13 +93,7 @@ def _read_distortion(fs: cv2.FileStorage, name: str, path: Path) -> np.ndarray:
     node = fs.getNode(f"dist_{name}")
     if node.empty():
         return np.zeros(N_DIST)
-    try:
-        mat = node.mat()
-    except cv2.error:
-        raise CaptureError(f"{path}: 'dist_{name}' is not a numeric matrix") from None
-    if mat is None:
-        raise CaptureError(f"{path}: 'dist_{name}' is not a matrix")
-    dist = np.asarray(mat, dtype=np.float64).ravel()
+    dist = _numbers(node, f"dist_{name}", path)
     if np.any(dist[N_DIST:] != 0):
         raise CaptureError(
             f"{path}: 'dist_{name}' has {dist.size} coefficients and the ones past k1 k2 p1 p2 k3 are not zero: "
