@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 from pydantic import Field
@@ -104,7 +105,7 @@ class RepeatParams(Params):
 
 
 class Repeat(Stage):
-    """Composite: runs its evaluator slot several times, recording each iteration."""
+    """Composite: runs its evaluator slot several times (``ctx.run_stage``), recording each iteration."""
 
     kind = "segmentation"
     name = "toy-repeat"
@@ -115,9 +116,9 @@ class Repeat(Stage):
 
     def run(self, ctx: Context, hull: VoxelHull) -> dict:
         sub = ctx.make_stage("evaluator", self.params.step)
-        out = {}
+        out: dict = {}
         for i in range(self.params.iterations):
-            out = sub.run(ctx, hull=hull)
+            out = ctx.run_stage(sub, hull=hull)
             ctx.record_iteration(i, out)
         return out
 
@@ -187,8 +188,138 @@ class UndrawableMetrics(Stage):
         return {"metrics": Undrawable({"scalars": {"v": 1.0}})}
 
 
+class MisbehaveParams(Params):
+    how: Literal["list", "port", "type", "none"] = "none"
+
+
+class Misbehave(Stage):
+    """Breaks the output contract as ``how`` says (a sub-stage for composite-stage tests)."""
+
+    kind = "evaluator"
+    name = "toy-misbehave"
+    Params = MisbehaveParams
+    inputs = {"hull": Port(VoxelHull)}
+    outputs = {"metrics": Port(Metrics)}
+
+    def run(self, ctx: Context, hull: VoxelHull) -> object:
+        return {
+            "list": [Metrics({})],
+            "port": {"metric": Metrics({})},
+            "type": {"metrics": hull},
+            "none": {"metrics": None},
+        }[self.params.how]
+
+
 @hookimpl(specname="kinehull_register_stages")
 def register_error_helpers(register):  # type: ignore[no-untyped-def]
     register(NeedsTruth)
     register(BadMetrics)
     register(UndrawableMetrics)
+    register(Misbehave)
+
+
+# Plugins as objects, for registry tests: passed to load_registry, or named by fake entry points
+# ("toy_plugins:KindPlugin").
+
+
+class Smooth(Stage):
+    """A variant of a kind that only its plugin declares."""
+
+    kind = "toy-smoother"
+    name = "toy-smooth"
+    inputs = {"metrics": Port(Metrics)}
+    outputs = {"metrics": Port(Metrics)}
+
+    def run(self, ctx: Context, metrics: Metrics) -> dict:
+        return {"metrics": metrics}
+
+
+class KindPlugin:
+    """Declares the stage kind ``toy-smoother`` and a variant of it."""
+
+    @staticmethod
+    @hookimpl
+    def kinehull_register_kinds(register):  # type: ignore[no-untyped-def]
+        register("toy-smoother", "smooths metrics (a kind of a third-party plugin)")
+
+    @staticmethod
+    @hookimpl
+    def kinehull_register_stages(register):  # type: ignore[no-untyped-def]
+        register(Smooth)
+
+
+class SameKindPlugin:
+    """Declares ``toy-smoother`` again, as ``KindPlugin`` does: allowed."""
+
+    kinehull_register_kinds = KindPlugin.kinehull_register_kinds
+
+
+class ConflictingKindPlugin:
+    """Declares ``toy-smoother`` with another description."""
+
+    @staticmethod
+    @hookimpl
+    def kinehull_register_kinds(register):  # type: ignore[no-untyped-def]
+        register("toy-smoother", "something else entirely")
+
+
+class BadKindPlugin:
+    """Declares ``toy-smoother``, then a kind with an invalid name, and provides ``Smooth``."""
+
+    @staticmethod
+    @hookimpl
+    def kinehull_register_kinds(register):  # type: ignore[no-untyped-def]
+        register("toy-smoother", "smooths metrics (a kind of a third-party plugin)")
+        register("bad/kind", "a kind's name cannot hold '/'")
+
+    kinehull_register_stages = KindPlugin.kinehull_register_stages
+
+
+class Orphan(Volume):
+    """Registered by a plugin whose hook then fails: must not stay registered."""
+
+    name = "toy-orphan"
+
+
+class RaisingPlugin:
+    """Registers a variant, then its hook raises."""
+
+    @staticmethod
+    @hookimpl
+    def kinehull_register_stages(register):  # type: ignore[no-untyped-def]
+        register(Orphan)
+        raise RuntimeError("the plugin's own bug")
+
+
+class NoKind(Volume):
+    """Of a kind nobody declares."""
+
+    kind = "no-such-kind"
+    name = "toy-no-kind"
+
+
+class InvalidPlugin:
+    """Registers a variant of an undeclared kind (a RegistryError)."""
+
+    @staticmethod
+    @hookimpl
+    def kinehull_register_stages(register):  # type: ignore[no-untyped-def]
+        register(NoKind)
+
+
+class UnknownHookPlugin:
+    """Implements a hook this kinehull does not have."""
+
+    @staticmethod
+    @hookimpl
+    def kinehull_register_frobnicators(register):  # type: ignore[no-untyped-def]
+        pass
+
+
+class BadCommandsPlugin:
+    """Its ``kinehull_add_commands`` raises."""
+
+    @staticmethod
+    @hookimpl
+    def kinehull_add_commands(subparsers):  # type: ignore[no-untyped-def]
+        raise ValueError("no commands today")

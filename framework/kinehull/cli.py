@@ -21,7 +21,6 @@ from kinehull.registry import Registry, RegistryError, load_registry
 from kinehull.review import ReviewError, replay, review_text
 from kinehull.rundir import RunDirError, check_rrd_target
 from kinehull.runner import RunError, explains_itself, run_pipeline
-from kinehull.stage import KINDS
 from kinehull.viewer import has_display, view_command, viewer_env
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
@@ -46,11 +45,11 @@ def _type_name(annotation: object) -> str:
 
 
 def cmd_plugins(args: argparse.Namespace, registry: Registry) -> int:
-    for kind, doc in KINDS.items():
+    for kind, info in registry.kinds().items():
         stages = [s for s in registry.stages() if s.kind == kind]
+        print(f"\n{kind}: {info.description}")
         if not stages:
-            continue
-        print(f"\n{kind}: {doc}")
+            print("  (no variant installed)")
         for s in stages:
             print(f"  {s.key()}  {s.describe()}")
             for label, ports in (("in ", s.inputs), ("out", s.outputs)):
@@ -60,6 +59,10 @@ def cmd_plugins(args: argparse.Namespace, registry: Registry) -> int:
             for fname, f in s.Params.model_fields.items():
                 default = "required" if f.is_required() else repr(f.get_default(call_default_factory=True))
                 print(f"      param {fname}: {_type_name(f.annotation)} = {default}  {f.description or ''}")
+    if registry.broken:
+        print("\nplugins that failed to load (left out):")
+        for b in registry.broken:
+            print(f"  {b}")
     return 0
 
 

@@ -121,7 +121,7 @@ def run_pipeline(
         }
         recorder = RunRecorder(target, run_meta, compression)
 
-        def record_iteration(node: str, iteration: int, outputs: dict[str, Artifact]) -> None:
+        def record_iteration(node: str, iteration: int, outputs: dict[str, Artifact | None]) -> None:
             recorder.outputs(node, dict(outputs), iteration)
 
         def make_stage(kind: str, slot: Slot) -> Stage:
@@ -184,7 +184,7 @@ def _run_stage(
                 src, out = node.inputs[port]
                 raise ValueError(f"input {port!r} is required, but {src}.{out} (an optional output) is empty")
         outputs = stage.run(ctx, **inputs)
-        _check_outputs(node, outputs)
+        node.stage.check_outputs(outputs)
         for art in outputs.values():
             if art is not None:
                 art.prepare(executor.map)
@@ -217,20 +217,6 @@ def _run_stage(
 
 def _summaries(outputs: dict[str, Artifact | None]) -> dict[str, str | None]:
     return {port: None if art is None else art.summary() for port, art in outputs.items()}
-
-
-def _check_outputs(node: Node, outputs: Any) -> None:
-    if not isinstance(outputs, dict):
-        raise TypeError(f"run() returned {type(outputs).__name__}, expected a dict of outputs")
-    declared = node.stage.outputs
-    if set(outputs) != set(declared):
-        raise TypeError(f"run() returned outputs {sorted(outputs)}, the stage declares {sorted(declared)}")
-    for port, art in outputs.items():
-        want = declared[port]
-        if art is None and not want.optional:
-            raise TypeError(f"output {port!r} is None but is not optional")
-        if art is not None and not isinstance(art, want.type):
-            raise TypeError(f"output {port!r} is {type(art).__name__}, declared {want.type.type_name}")
 
 
 def _node_info(node: Node, result: NodeResult, summaries: dict[str, str | None]) -> dict[str, Any]:

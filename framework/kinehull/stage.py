@@ -16,22 +16,6 @@ from kinehull.artifacts import Artifact
 T = TypeVar("T")
 R = TypeVar("R")
 
-#: Stage kinds known to the framework; a variant must declare one of them.
-KINDS: dict[str, str] = {
-    "source": "produces a multi-view sequence (from disk, background subtraction or the studio)",
-    "csp": "extracts coloured surface points (and bounding edges) per frame",
-    "aligner": "estimates rigid motions of point sets across frames (temporal SFS)",
-    "initializer": "initial segmentation of points into parts (motion clustering, dominant motion)",
-    "refiner": "re-segments points given motions (SCR / TCR rules)",
-    "segmentation": "composite: iterates an aligner and a refiner until convergence (EM loop)",
-    "joints": "articulation points (and hinge axes) from part motions",
-    "model": "builds an articulated body model",
-    "tracker": "fits the articulated model to new video",
-    "hull": "builds voxel visual hulls",
-    "evaluator": "compares results with ground truth and records metrics",
-    "exporter": "writes artifacts to files (PLY, JSON)",
-}
-
 
 class Params(BaseModel):
     """Base of every stage's parameters: unknown fields are errors, values are validated on
@@ -80,7 +64,7 @@ class Context:
         artifact_dir: Path,
         map_fn: Callable[[Callable[[Any], Any], Sequence[Any]], list[Any]],
         progress_fn: Callable[[str, str, int, int], None],
-        iteration_fn: Callable[[str, int, dict[str, Artifact]], None],
+        iteration_fn: Callable[[str, int, dict[str, Artifact | None]], None],
         make_stage: Callable[[str, Slot], Stage],
         seed: int = 0,
     ) -> None:
@@ -117,13 +101,32 @@ class Context:
             yield item
             self.progress(desc, i, total)
 
-    def record_iteration(self, iteration: int, outputs: dict[str, Artifact]) -> None:
-        """Record a composite stage's intermediate outputs for one iteration."""
+    def record_iteration(self, iteration: int, outputs: dict[str, Artifact | None]) -> None:
+        """Record a composite stage's intermediate outputs for one iteration (None ports are left
+        out): written to ``run.mcap`` and drawn in ``run.rrd`` while the stage goes on, not
+        after the node."""
+        for port, art in outputs.items():
+            if art is not None and not isinstance(art, Artifact):
+                raise TypeError(f"iteration {iteration}: output {port!r} is {type(art).__name__}, not an Artifact")
         self._iteration(self.node, iteration, outputs)
 
     def make_stage(self, kind: str, slot: Slot) -> Stage:
         """Instantiate a sub-stage chosen in a slot (already validated at load time)."""
         return self._make_stage(kind, slot)
+
+    def run_stage(self, stage: Stage, **inputs: Artifact | None) -> dict[str, Artifact | None]:
+        """Run a sub-stage (from ``make_stage``) in this node's context and return its outputs,
+        checked as a node's are: raises TypeError naming the sub-stage and the port at fault."""
+        where = f"sub-stage {stage.key()}: "
+        unknown = sorted(set(inputs) - set(stage.inputs))
+        if unknown:
+            raise TypeError(f"{where}no input port {unknown[0]!r} (inputs: {', '.join(stage.inputs) or 'none'})")
+        for port, want in stage.inputs.items():
+            if inputs.get(port) is None and not want.optional:
+                raise TypeError(f"{where}input {port!r} is required, but was not given or is None")
+        outputs = stage.run(self, **inputs)
+        stage.check_outputs(outputs, where)
+        return outputs
 
     def rng(self, salt: int = 0) -> np.random.Generator:
         """A generator seeded from the run's seed, the node name and ``salt``."""
@@ -133,10 +136,11 @@ class Context:
 class Stage:
     """Base class of a stage variant.
 
-    Subclasses set ``kind`` (one of ``KINDS``), ``name`` (the variant, e.g. ``dominant-motion``),
-    ``inputs`` / ``outputs`` (port name to ``Port``), ``Params`` (a ``Params`` subclass), and
-    ``slots`` (parameter field name to the kind of sub-stage it selects, for composite stages);
-    then implement ``run(ctx, **inputs) -> {output port: artifact}``.
+    Subclasses set ``kind`` (a registered kind: ``hookspec.kinehull_register_kinds``), ``name``
+    (the variant, e.g. ``dominant-motion``), ``inputs`` / ``outputs`` (port name to ``Port``),
+    ``Params`` (a ``Params`` subclass), and ``slots`` (parameter field name to the kind of
+    sub-stage it selects, for composite stages); then implement
+    ``run(ctx, **inputs) -> {output port: artifact}``.
     """
 
     kind: ClassVar[str]
@@ -157,6 +161,23 @@ class Stage:
     def describe(cls) -> str:
         """First line of the docstring."""
         return (cls.__doc__ or "").strip().splitlines()[0] if cls.__doc__ else ""
+
+    @classmethod
+    def check_outputs(cls, outputs: Any, where: str = "") -> None:
+        """Raise TypeError unless ``outputs`` (what ``run`` returned) is a dict of exactly the
+        declared ports, each of its declared type, None only where optional; ``where`` starts
+        the message (names a sub-stage)."""
+        if not isinstance(outputs, dict):
+            raise TypeError(f"{where}run() returned {type(outputs).__name__}, expected a dict of outputs")
+        declared = cls.outputs
+        if set(outputs) != set(declared):
+            raise TypeError(f"{where}run() returned outputs {sorted(outputs)}, the stage declares {sorted(declared)}")
+        for port, art in outputs.items():
+            want = declared[port]
+            if art is None and not want.optional:
+                raise TypeError(f"{where}output {port!r} is None but is not optional")
+            if art is not None and not isinstance(art, want.type):
+                raise TypeError(f"{where}output {port!r} is {type(art).__name__}, declared {want.type.type_name}")
 
     def run(self, ctx: Context, **inputs: Any) -> dict[str, Artifact | None]:
         raise NotImplementedError

@@ -1,7 +1,15 @@
-"""kinehull's built-in stage variants. They register through the ``kinehull.plugins`` entry point,
-exactly as a third-party package would."""
+"""kinehull's built-in stage kinds and variants. They register through the ``kinehull.plugins``
+entry point, exactly as a third-party package would."""
 
 from kinehull.hookspec import hookimpl
+
+
+@hookimpl
+def kinehull_register_kinds(register):  # type: ignore[no-untyped-def]
+    from kinehull_plugins.kinds import KINDS
+
+    for name, description in KINDS.items():
+        register(name, description)
 
 
 @hookimpl

@@ -3,6 +3,7 @@
 Layout:
     metadata ``kinehull.run``        version, started, pipeline TOML, package and plugin versions
     metadata ``node:<name>``         kind, plugin, params, status, wall_s, peak_mb, record_s, outputs, error
+    metadata ``iteration:<node>``    ``iteration``: that iteration's outputs are all written (composite stages)
     metadata ``kinehull.end``        status of the whole run
     channel ``/<node>/<port>``       the output's records, schema ``kinehull.<ArtifactType>``
     channel ``/<node>/iterations/<port>``  a composite stage's per-iteration outputs
@@ -96,10 +97,18 @@ class McapRecorder:
     def write_node(self, node: str, info: dict[str, Any]) -> int:
         """Write a node's record after its outputs; returns the file's size, which now ends on a
         record boundary (a reader may take everything up to it)."""
-        # Metadata records bypass the chunk being filled: finish that chunk first, so that a node's
-        # metadata is never on disk before its outputs.
+        return self._mark(f"node:{node}", {k: json.dumps(v) for k, v in info.items()})
+
+    def write_iteration(self, node: str, iteration: int) -> int:
+        """Mark iteration ``iteration`` of composite ``node`` complete, after its outputs; returns
+        the file's size, as ``write_node``."""
+        return self._mark(f"iteration:{node}", {"iteration": str(iteration)})
+
+    def _mark(self, name: str, meta: dict[str, str]) -> int:
+        # Metadata records bypass the chunk being filled: finish that chunk first, so that a mark
+        # is never on disk before the outputs it vouches for.
         self._writer.flush()
-        self._writer.add_metadata(f"node:{node}", {k: json.dumps(v) for k, v in info.items()})
+        self._writer.add_metadata(name, meta)
         self._writer.flush()
         return self._file.tell()
 

@@ -1,8 +1,9 @@
 """``run.rrd`` from ``run.mcap``: MCAP records in, rerun log calls out, a stretch of file at a time.
 
 The rerun writer process advances over each stretch the recorder has flushed (every stretch ends
-after a node's record, on a record boundary); ``mcap_to_rrd`` over a whole file. A node's outputs are
-logged when its record arrives, with the node's card; the run's resolved pipeline goes to ``run``.
+after a node's record or an iteration's mark, on a record boundary); ``mcap_to_rrd`` over a whole
+file. A node's outputs are logged when its record arrives, with the node's card; a composite
+stage's iteration when its mark does; the run's resolved pipeline goes to ``run``.
 """
 
 from __future__ import annotations
@@ -37,6 +38,7 @@ class McapToRerun:
         self.pos = 0  # the file is logged up to here (a record boundary)
         self._channels: dict[int, dict[str, str]] = {}
         self._pending: dict[tuple[int, int | None], list[MessageRef]] = {}
+        self._not_drawn: dict[str, list[str]] = {}  # by node, until its card is written
 
     def advance(self, end: int | None = None) -> None:
         """Log the file's records from where the last call stopped up to byte ``end`` (a record
@@ -46,6 +48,8 @@ class McapToRerun:
                 self._channels[item.id] = dict(item.metadata)
             elif isinstance(item, MessageRef):
                 self._pending.setdefault((item.channel_id, item.envelope["iteration"]), []).append(item)
+            elif isinstance(item, Metadata) and item.name.startswith("iteration:"):
+                self._draw(item.name[10:], int(item.metadata["iteration"]))
             elif isinstance(item, Metadata) and item.name.startswith("node:"):
                 self._node(item.name[5:], {k: json.loads(v) for k, v in item.metadata.items()})
             elif isinstance(item, Metadata) and item.name == "kinehull.run":
@@ -54,16 +58,23 @@ class McapToRerun:
             self.pos = pos
 
     def _node(self, node: str, info: dict) -> None:
-        not_drawn = []
+        self._draw(node)
+        self.rrd.write_text(node, node_card(node, info, self._not_drawn.pop(node, [])))
+
+    def _draw(self, node: str, iteration: int | None = None) -> None:
+        """Log the pending outputs of ``node``: one iteration's, or (None) all that are left."""
+        not_drawn = self._not_drawn.setdefault(node, [])
         for key in [k for k in self._pending if self._channels[k[0]]["node"] == node]:
+            if iteration is not None and key[1] != iteration:
+                continue
             channel, refs = self._channels[key[0]], self._pending.pop(key)
             try:
                 artifact = artifact_type(channel["artifact"]).from_records(lazy_records(self.mcap, refs))
                 self.rrd.write_artifact(node, channel["port"], artifact, key[1])
             except Exception as exc:
-                not_drawn.append(f"output {channel['port']!r} ({channel['artifact']}): {type(exc).__name__}: {exc}")
-        self.problems += [f"node {node!r}: {text}" for text in not_drawn]
-        self.rrd.write_text(node, node_card(node, info, not_drawn))
+                text = f"output {channel['port']!r} ({channel['artifact']}): {type(exc).__name__}: {exc}"
+                not_drawn.append(text if key[1] is None else f"iteration {key[1]} {text}")
+                self.problems.append(f"node {node!r}: {not_drawn[-1]}")
 
 
 _CUT_SHORT = (CutShortError, McapError, struct.error)  # what a file cut by a killed run raises at the cut

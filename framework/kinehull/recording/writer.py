@@ -2,7 +2,7 @@
 and writing a stage's outputs overlaps the next stage's work, and ``run.rrd`` built from it by
 the rerun writer process (``rrd_process``). Jobs run in submission order, so a node's metadata
 still follows its outputs on disk, and the writer process is told after each node how far the
-MCAP is complete."""
+MCAP is complete, and after each iteration a composite stage records."""
 
 from __future__ import annotations
 
@@ -84,16 +84,21 @@ class RunRecorder:
                         f"recording output {port!r} of node {node!r} failed: {type(exc).__name__}: {exc}"
                     ) from exc
                 self._modules.add(type(art).__module__)
+            if iteration is not None:  # drawn now, while the stage computes the next one
+                self._advance(self.mcap.write_iteration(node, iteration))
             self._record_s[node] = self._record_s.get(node, 0.0) + time.perf_counter() - t0
 
         self._submit(job)
+
+    def _advance(self, flushed: int) -> None:
+        self._flushed = flushed
+        self._to_rrd(lambda: self.rrd.advance(flushed, sorted(self._modules)))
 
     def node(self, node: str, info: dict[str, Any]) -> None:
         """Record a node's metadata after its outputs; ``record_s`` is filled in here."""
 
         def job() -> None:
-            self._flushed = self.mcap.write_node(node, {**info, "record_s": self._record_s.get(node, 0.0)})
-            self._to_rrd(lambda: self.rrd.advance(self._flushed, sorted(self._modules)))
+            self._advance(self.mcap.write_node(node, {**info, "record_s": self._record_s.get(node, 0.0)}))
 
         self._submit(job)
 
