@@ -166,7 +166,8 @@ def measure(frame_counts: list[int], repeats: int) -> list[dict]:
                     "ratio": base_s / rec_s,
                     "overhead": (rec_s - base_s) / rec_s,
                     "rrd_ready_s": statistics.median(r["rrd_ready_s"] for r in recorded),
-                    "note": f"run.rrd complete after {statistics.median(r['rrd_ready_s'] for r in recorded):.2f} s; "
+                    "note": f"overhead {100 * (rec_s - base_s) / rec_s:.0f}% of the recorded run; "
+                    f"run.rrd complete after {statistics.median(r['rrd_ready_s'] for r in recorded):.2f} s; "
                     f"peak {max(r['run_mb'] for r in recorded):.0f} MB run + "
                     f"{max(r['writer_mb'] for r in recorded):.0f} MB writer",
                     "run_peak_mb": max(r["run_mb"] for r in recorded),

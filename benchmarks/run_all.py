@@ -57,14 +57,18 @@ def hull_plot(rows: list[dict], path: Path) -> bool:
     if not hull:
         return False
     fig, ax = plt.subplots(figsize=(6, 4))
-    n = [int(r["size"].split("^")[0]) for r in hull]
-    ax.loglog(n, [r["time_s"] for r in hull], "o-", label="kinehull coarse-to-fine hull")
-    by_anchor: dict[str, list[tuple[int, float]]] = {}
-    for k, r in zip(n, hull):
+    ours: dict[str, dict[int, float]] = {}
+    anchors: dict[str, dict[int, float]] = {}
+    for r in hull:
+        n = int(r["size"].split("^")[0])
+        if "(vs " not in r["stage"]:  # the same carve again, only against another anchor
+            ours.setdefault(r["stage"].replace("voxel hull", "kinehull hull"), {})[n] = r["time_s"]
         if r.get("anchor_time_s"):
-            by_anchor.setdefault(r["anchor"], []).append((k, r["anchor_time_s"]))
-    for name, points in by_anchor.items():
-        ax.loglog(*zip(*points), "s--", label=name)
+            anchors.setdefault(r["anchor"], {})[n] = r["anchor_time_s"]
+    for label, points in ours.items():
+        ax.loglog(*zip(*sorted(points.items())), "o-", label=label)
+    for label, points in anchors.items():
+        ax.loglog(*zip(*sorted(points.items())), "s--", label=label)
     ax.set_xlabel("grid resolution n (n^3 voxels)")
     ax.set_ylabel("seconds per frame (8 cameras)")
     ax.grid(True, which="both", alpha=0.3)
