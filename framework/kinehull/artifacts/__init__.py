@@ -4,6 +4,7 @@ from kinehull.artifacts.base import ARTIFACT_TYPES, Artifact, artifact_type
 from kinehull.artifacts.codec import Record
 from kinehull.artifacts.generic import ArrayBundle, GroundTruth, Metrics
 from kinehull.artifacts.hull import VoxelHull
+from kinehull.artifacts.joints import Joint, Joints
 from kinehull.artifacts.motion import RigidMotions
 from kinehull.artifacts.points import SurfacePoints
 from kinehull.artifacts.rig import CameraRig
@@ -19,6 +20,8 @@ __all__ = [
     "FrameViews",
     "GroundTruth",
     "InMemoryFrames",
+    "Joint",
+    "Joints",
     "Metrics",
     "MultiViewSequence",
     "Record",

@@ -1,0 +1,54 @@
+"""Where along a hinge's axis line the joint is: an anchor from the two parts' surface points.
+
+The motions fix a hinge only up to its axis line (solve.py); the parts' surface says where on the
+line the joint is. Without a segmentation, a reference-frame CSP is given to the part whose motion
+keeps it on the surface: moved into each other frame by that motion, it lands near that frame's CSPs.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+#: How a part's points give the anchor: the midpoint of both parts' centroids, or one part's centroid.
+ANCHOR_FROM = ("midpoint", "parent", "child")
+
+
+def part_labels(
+    reference: np.ndarray, frames: Sequence[np.ndarray], motions: np.ndarray, ref: int, tol_m: float
+) -> np.ndarray:
+    """Which of two parts each reference-frame point moves with.
+
+    reference: (N, 3) points of frame ``ref``; frames: F arrays (N_t, 3) of each frame's points;
+    motions: (2, F, 4, 4) ``X_t = M_t X_ref`` of the two parts. A point's score for a part is the
+    median over the other frames of the distance from its moved position to the nearest point of
+    that frame. Returns (N,) int8: 0 or 1, the part with the lower score when that score is under
+    ``tol_m`` and the other's is not (points near the joint fit both and are left out), else -1.
+    """
+    others = [t for t in range(len(frames)) if t != ref and len(frames[t])]
+    if not others or not len(reference):
+        return np.full(len(reference), -1, dtype=np.int8)
+    d = np.empty((2, len(others), len(reference)))
+    for i, t in enumerate(others):
+        tree = cKDTree(frames[t])
+        for p in range(2):
+            d[p, i] = tree.query(reference @ motions[p, t, :3, :3].T + motions[p, t, :3, 3])[0]
+    score = np.median(d, axis=1)  # (2, N)
+    fits = score < tol_m
+    labels = np.full(len(reference), -1, dtype=np.int8)
+    labels[fits[0] & ~fits[1]] = 0
+    labels[fits[1] & ~fits[0]] = 1
+    return labels
+
+
+def csp_anchor(reference: np.ndarray, labels: np.ndarray, how: str = "midpoint") -> np.ndarray | None:
+    """reference (N, 3), labels (N,) from :func:`part_labels` -> (3,) anchor, or None when a part
+    it needs has no points. how: one of ``ANCHOR_FROM``."""
+    if how not in ANCHOR_FROM:
+        raise ValueError(f"anchor from {how!r}: expected one of {', '.join(ANCHOR_FROM)}")
+    wanted = {"midpoint": (0, 1), "parent": (0,), "child": (1,)}[how]
+    if any(not (labels == p).any() for p in wanted):
+        return None
+    return np.mean([reference[labels == p].mean(axis=0) for p in wanted], axis=0)

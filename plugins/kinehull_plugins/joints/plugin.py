@@ -1,0 +1,142 @@
+"""Joint stages: the articulation point of two parts from their recovered rigid motions (§3.3)."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import numpy as np
+from pydantic import Field
+
+from kinehull.artifacts import Joint, Joints, RigidMotions, SurfacePoints
+from kinehull.stage import Context, Params, Port, Stage, StageError
+from kinehull_plugins.joints.anchor import csp_anchor, part_labels
+from kinehull_plugins.joints.solve import (
+    DEFAULT_MIN_ROTATION_DEG,
+    DEFAULT_RANK_TOL,
+    JointFit,
+    JointSolveError,
+    anchored,
+    joint_fit,
+    robust_joint_fit,
+)
+
+
+class JointParams(Params):
+    parent: int = Field(0, ge=0, description="part index (row of the motions) of the parent part")
+    child: int = Field(1, ge=0, description="part index of the child part")
+    joint: str = Field("joint", min_length=1, description="the joint's name")
+    rank_tol: float = Field(DEFAULT_RANK_TOL, gt=0, lt=1, description="s3/s1 below this is a hinge (rank 2)")
+    min_frames: int = Field(3, ge=2, description="fewer frames is an error")
+    min_rotation_deg: float = Field(
+        DEFAULT_MIN_ROTATION_DEG, ge=0, description="largest relative rotation below this is an error (no motion)"
+    )
+    anchor: tuple[float, float, float] | None = Field(
+        None, description="point (m, reference frame) whose nearest point on a hinge axis is the centre"
+    )
+    anchor_from: Literal["midpoint", "parent", "child"] = Field(
+        "child", description="with points and no anchor: whose CSP centroid gives the anchor (both: midpoint)"
+    )
+    anchor_tol_m: float = Field(0.02, gt=0, description="a CSP moves with a part if it stays this near the surface")
+
+
+class RobustJointParams(JointParams):
+    scale_mm: float = Field(2.0, gt=0, description="least Cauchy scale of the per-frame Eq. 8 mismatch")
+    trials: int = Field(200, ge=1, description="random frame triples for the least-median seed")
+    iterations: int = Field(20, ge=1, description="reweighting iterations at most")
+
+
+class SvdJoint(Stage):
+    """Articulation point (and hinge axis) of two parts: Eq. 9 over all frames by SVD least squares."""
+
+    kind = "joints"
+    name = "svd"
+    Params = JointParams
+    inputs = {
+        "motions": Port(RigidMotions, "rigid motions of at least the two parts"),
+        "points": Port(SurfacePoints, "CSPs: where along a hinge's axis the joint is", optional=True),
+    }
+    outputs = {"joints": Port(Joints, "the joint between the parent and the child part")}
+
+    def fit(self, M_A: np.ndarray, M_B: np.ndarray, anchor: np.ndarray | None, ctx: Context) -> JointFit:
+        """The joint of two parts' (F, 4, 4) motions, its hinge point nearest ``anchor`` (3,) if given."""
+        p: JointParams = self.params  # type: ignore[assignment]
+        return joint_fit(
+            M_A, M_B, rank_tol=p.rank_tol, anchor=anchor, min_frames=p.min_frames, min_rotation_deg=p.min_rotation_deg
+        )
+
+    def run(self, ctx: Context, motions: RigidMotions, points: SurfacePoints | None = None) -> dict:
+        p: JointParams = self.params  # type: ignore[assignment]
+        P = len(motions.part_names)
+        if P < 2:
+            raise StageError(f"joint {p.joint!r}: the motions hold {P} part(s); a joint needs two")
+        if max(p.parent, p.child) >= P or p.parent == p.child:
+            raise StageError(
+                f"joint {p.joint!r}: parent {p.parent} and child {p.child} must be two distinct parts of 0..{P - 1} "
+                f"({', '.join(motions.part_names)})"
+            )
+        names = motions.part_names[p.parent], motions.part_names[p.child]
+        anchor = None if p.anchor is None else np.array(p.anchor)
+        try:
+            fit = self.fit(motions.poses[p.parent], motions.poses[p.child], anchor, ctx)
+        except JointSolveError as exc:
+            raise StageError(f"joint {p.joint!r} between parts {names[0]!r} and {names[1]!r}: {exc}") from None
+        if fit.anchor == "min-norm" and points is not None:
+            fit = self._csp_anchored(ctx, fit, motions, points)
+        joint = Joint(
+            p.joint,
+            p.parent,
+            p.child,
+            fit.centre,
+            fit.axis,
+            fit.residual_mm,
+            fit.rank,
+            fit.singular_values,
+            fit.anchor,
+            *names,
+        )
+        return {"joints": Joints((joint,))}
+
+    def _csp_anchored(self, ctx: Context, fit: JointFit, motions: RigidMotions, points: SurfacePoints) -> JointFit:
+        p: JointParams = self.params  # type: ignore[assignment]
+        if len(points) != len(motions.frame_names):
+            raise StageError(
+                f"joint {p.joint!r}: {len(points)} frames of points for {len(motions.frame_names)} of motions"
+            )
+        ref = motions.reference_frame
+        frames = [f["positions"] for f in points.frames]
+        pair = motions.poses[[p.parent, p.child]]
+        labels = part_labels(frames[ref], frames, pair, ref, p.anchor_tol_m)
+        anchor = csp_anchor(frames[ref], labels, p.anchor_from)
+        if anchor is None:
+            ctx.warn(
+                f"joint {p.joint!r}: no reference CSPs move with the {p.anchor_from} part(s) within "
+                f"{p.anchor_tol_m} m: the hinge point is the min-norm one"
+            )
+            return fit
+        return anchored(fit, anchor, "csp-centroids")
+
+
+class RobustSvdJoint(SvdJoint):
+    """Like joints/svd, but frames whose motions are wrong barely count (least-median seed, Cauchy IRLS)."""
+
+    name = "robust-svd"
+    Params = RobustJointParams
+
+    def fit(self, M_A: np.ndarray, M_B: np.ndarray, anchor: np.ndarray | None, ctx: Context) -> JointFit:
+        p: RobustJointParams = self.params  # type: ignore[assignment]
+        fit = robust_joint_fit(
+            M_A,
+            M_B,
+            rank_tol=p.rank_tol,
+            anchor=anchor,
+            min_frames=p.min_frames,
+            min_rotation_deg=p.min_rotation_deg,
+            scale_mm=p.scale_mm,
+            trials=p.trials,
+            iterations=p.iterations,
+            seed=int(ctx.rng().integers(2**31)),
+        )
+        out = np.flatnonzero(fit.weights <= 0.5)
+        if len(out):
+            ctx.warn(f"joint {p.joint!r}: {len(out)} frame(s) left out as outliers: {', '.join(map(str, out[:10]))}")
+        return fit
