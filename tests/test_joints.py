@@ -14,6 +14,7 @@ from kinehull.artifacts import Joint, Joints, RigidMotions, SurfacePoints
 from kinehull.artifacts.codec import decode, encode
 from kinehull.artifacts.points import CSP_FIELDS, SEGMENT_FIELDS
 from kinehull.geometry.rigid import invert
+from kinehull.pipeline import PipelineError, build_pipeline
 from kinehull.stage import Context, StageError
 from kinehull_plugins.joints.plugin import JointParams, RobustJointParams, RobustSvdJoint, SvdJoint
 from kinehull_plugins.joints.solve import JointFit, JointSolveError, joint_fit, robust_joint_fit
@@ -364,3 +365,27 @@ def test_the_hinge_point_comes_from_the_moving_parts_surface_points(tmp_path):
     with pytest.raises(StageError, match="19 frames of points for 20"):
         short = SurfacePoints(points.frames[:19], points.frame_names[:19], points.camera_names)
         SvdJoint(JointParams()).run(context(tmp_path), motions=motions, points=short)
+
+
+def test_a_joints_node_wires_into_a_pipeline(registry):
+    raw = {
+        "nodes": {
+            "source": {"kind": "source", "plugin": "studio", "params": {"motion": "exercise:left_elbow"}},
+            "csp": {"kind": "csp", "plugin": "bounding-edge", "inputs": {"sequence": "source.sequence"}},
+            "align": {
+                "kind": "aligner",
+                "plugin": "temporal-sfs-lm",
+                "inputs": {"points": "csp.points", "sequence": "source.sequence"},
+            },
+            "elbow": {
+                "kind": "joints",
+                "plugin": "robust-svd",
+                "inputs": {"motions": "align.motions", "points": "csp.points"},
+                "params": {"parent": 0, "child": 1, "joint": "left_elbow", "rank_tol": 0.03},
+            },
+        }
+    }
+    build_pipeline(raw, registry)
+    raw["nodes"]["elbow"]["params"]["rank_tol"] = 2
+    with pytest.raises(PipelineError, match="rank_tol"):
+        build_pipeline(raw, registry)
