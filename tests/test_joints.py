@@ -8,17 +8,24 @@ from pathlib import Path
 import numpy as np
 import pytest
 import rerun as rr
+import rerun.chunk
+from pydantic import Field
 from scipy.spatial.transform import Rotation
 
 from kinehull.artifacts import Joint, Joints, RigidMotions, SurfacePoints
 from kinehull.artifacts.codec import decode, encode
 from kinehull.artifacts.points import CSP_FIELDS, SEGMENT_FIELDS
 from kinehull.geometry.rigid import invert
+from kinehull.hookspec import hookimpl
 from kinehull.pipeline import PipelineError, build_pipeline
-from kinehull.stage import Context, StageError
+from kinehull.recording.mcap_store import read_run
+from kinehull.registry import load_registry
+from kinehull.review import review_text
+from kinehull.runner import run_pipeline
+from kinehull.stage import Context, Params, Port, Stage, StageError
 from kinehull_plugins.joints.plugin import JointParams, RobustJointParams, RobustSvdJoint, SvdJoint
 from kinehull_plugins.joints.solve import JointFit, JointSolveError, joint_fit, robust_joint_fit
-from kinehull_plugins.studio.body import HINGE_NAMES, JOINT_CHILD, JOINT_NAMES, JOINT_PARENT
+from kinehull_plugins.studio.body import HINGE_NAMES, JOINT_CHILD, JOINT_NAMES, JOINT_PARENT, PART_NAMES
 from kinehull_plugins.studio.capture import StudioCapture, StudioSpec
 
 FRAMES = 40
@@ -228,8 +235,6 @@ def test_joints_draw_centres_and_hinge_axes(tmp_path: Path):
     sample_joints().log_rerun(rec, "joints")
     rec.flush()
     rec.disconnect()
-    import rerun
-
     summary = rerun.chunk.RrdReader(str(tmp_path / "j.rrd")).stream().collect().summary()
     assert "Points3D" in summary and "LineStrips3D" in summary
 
@@ -389,3 +394,55 @@ def test_a_joints_node_wires_into_a_pipeline(registry):
     raw["nodes"]["elbow"]["params"]["rank_tol"] = 2
     with pytest.raises(PipelineError, match="rank_tol"):
         build_pipeline(raw, registry)
+
+
+class ExerciseParams(Params):
+    joint: str = "right_knee"
+    frames: int = Field(20, ge=3)
+
+
+class TrueExerciseMotions(Stage):
+    """Test source: the studio exercise's true relative motions of every part (no rendering)."""
+
+    kind = "source"
+    name = "test-true-exercise-motions"
+    Params = ExerciseParams
+    outputs = {"motions": Port(RigidMotions)}
+
+    def run(self, ctx: Context) -> dict:
+        p: ExerciseParams = self.params  # type: ignore[assignment]
+        P = StudioCapture(StudioSpec(motion=f"exercise:{p.joint}", frames=p.frames)).ground_truth()["part_poses"]
+        M = np.stack([P[:, q] @ invert(P[0, q]) for q in range(P.shape[1])])
+        names = tuple(f"{k:06d}" for k in range(p.frames))
+        return {"motions": RigidMotions(M, PART_NAMES, names, 0, np.full(M.shape[:2], np.nan))}
+
+
+class _TestStages:
+    @hookimpl
+    def kinehull_register_stages(self, register):  # type: ignore[no-untyped-def]
+        register(TrueExerciseMotions)
+
+
+def test_a_run_records_and_draws_the_joints_and_review_shows_them(tmp_path):
+    registry = load_registry((_TestStages(),))
+    raw = {
+        "nodes": {
+            "source": {"kind": "source", "plugin": "test-true-exercise-motions", "params": {"joint": "right_knee"}},
+            "knee": {
+                "kind": "joints",
+                "plugin": "robust-svd",
+                "inputs": {"motions": "source.motions"},
+                "params": {"parent": 7, "child": 8, "joint": "right_knee"},
+            },
+        }
+    }
+    result = run_pipeline(build_pipeline(raw, registry), tmp_path / "run", registry, log=lambda s: None)
+    knee = result.output("knee", "joints")
+    assert isinstance(knee, Joints) and knee["right_knee"].is_hinge
+    assert knee["right_knee"].child_name == "right_lower_leg"
+    back = read_run(tmp_path / "run" / "run.mcap").output("knee", "joints")
+    assert back.same_as(knee)
+    text = review_text(tmp_path / "run")
+    assert "1 joint(s): right_knee (hinge" in text and "min-norm" in text  # no anchor: warned
+    summary = rerun.chunk.RrdReader(str(tmp_path / "run" / "run.rrd")).stream().collect().summary()
+    assert "/knee/joints/centres" in summary and "/knee/joints/hinge_axes" in summary
