@@ -20,6 +20,7 @@ def kinehull_register_stages(register):  # type: ignore[no-untyped-def]
     from kinehull_plugins.exporters.json_files import MotionsJson
     from kinehull_plugins.exporters.ply import CspsPly, HullPly
     from kinehull_plugins.hull.plugin import RefinedVoxelHull, VoxelCarving
+    from kinehull_plugins.segmentation.plugin import DominantMotion
     from kinehull_plugins.sources.easymocap import EasyMocapSource
     from kinehull_plugins.sources.middlebury_stage import MiddleburySource
     from kinehull_plugins.sources.studio import StudioSource
@@ -38,6 +39,7 @@ def kinehull_register_stages(register):  # type: ignore[no-untyped-def]
         HullPly,
         CspsPly,
         MotionsJson,
+        DominantMotion,
     ):
         register(stage)
 

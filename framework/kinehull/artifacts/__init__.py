@@ -7,6 +7,7 @@ from kinehull.artifacts.hull import VoxelHull
 from kinehull.artifacts.motion import RigidMotions
 from kinehull.artifacts.points import SurfacePoints
 from kinehull.artifacts.rig import CameraRig
+from kinehull.artifacts.segmentation import Segmentation
 from kinehull.artifacts.sequence import FileFrames, FrameViews, InMemoryFrames, MultiViewSequence
 from kinehull.artifacts.view_files import SourceFileError, ViewFiles, easymocap_files
 
@@ -23,6 +24,7 @@ __all__ = [
     "MultiViewSequence",
     "Record",
     "RigidMotions",
+    "Segmentation",
     "SourceFileError",
     "SurfacePoints",
     "ViewFiles",

@@ -1,0 +1,107 @@
+"""The ``initializer/dominant-motion`` stage: a two-part segmentation from the motion of the whole."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import numpy as np
+from pydantic import Field
+
+from kinehull.artifacts import MultiViewSequence, RigidMotions, Segmentation, SurfacePoints
+from kinehull.stage import Context, Params, Port, Stage, StageError
+from kinehull_plugins.aligner.align import AlignOptions
+from kinehull_plugins.aligner.csp_set import CSPSet
+from kinehull_plugins.aligner.frames import FrameImages
+from kinehull_plugins.aligner.sequence import align_sequence
+
+from .dominant import dominant_split
+from .point_error import sequence_point_errors
+
+
+class DominantMotionParams(Params):
+    part_names: tuple[str, str] = Field(("dominant", "other"), description="names of part 0 and part 1")
+    reference: int = Field(0, ge=0, description="reference frame of the dominant motion (when it is estimated)")
+    strategy: Literal["chain+refine", "chain", "to-reference"] = Field(
+        "chain+refine", description="align_sequence strategy for the dominant motion"
+    )
+    max_points: int = Field(1500, ge=0, description="random CSPs per frame fitted for the dominant motion (0: all)")
+    method: Literal["mad", "quantile"] = Field(
+        "mad", description="thresholds: median + k MAD of log error, or quantiles"
+    )
+    k_dominant: float = Field(2.0, ge=0, description="at or below this threshold: dominant part (MADs or quantile)")
+    k_other: float = Field(3.0, ge=0, description="at or above this threshold: the other part (MADs or quantile)")
+    min_other_share: float = Field(
+        0.02, ge=0, le=1, description="fewer CSPs than this share in the other part is an error (nothing moves)"
+    )
+
+
+class DominantMotion(Stage):
+    """Two parts from the error of every CSP under the motion of all CSPs (paper §3.2)."""
+
+    kind = "initializer"
+    name = "dominant-motion"
+    Params = DominantMotionParams
+    inputs = {
+        "points": Port(SurfacePoints),
+        "sequence": Port(MultiViewSequence),
+        "motions": Port(RigidMotions, "the dominant motion (its first part); estimated when absent", optional=True),
+    }
+    outputs = {
+        "segmentation": Port(Segmentation, "dominant part 0, other part 1, neither -1"),
+        "motions": Port(RigidMotions, "the dominant motion used"),
+    }
+
+    def run(
+        self, ctx: Context, points: SurfacePoints, sequence: MultiViewSequence, motions: RigidMotions | None = None
+    ) -> dict:
+        p: DominantMotionParams = self.params  # type: ignore[assignment]
+        F = len(sequence)
+        if len(points) != F:
+            raise StageError(f"{len(points)} frames of points for a sequence of {F} frames")
+        if F < 2:
+            raise StageError("dominant-motion segmentation needs at least two frames")
+        csps = [CSPSet(f["positions"], f["colors"], f["visible"]) for f in points.frames]
+        frames = []
+        for k, name in enumerate(sequence.frame_names):
+            views = sequence.frame(k)
+            frames.append(FrameImages(sequence.rig.cameras, np.stack(views.images), np.stack(views.masks), name))
+        if motions is None:
+            motions = self._dominant_motion(ctx, p, csps, frames, sequence.frame_names)
+        elif motions.poses.shape[1] != F:
+            raise StageError(f"motions of {motions.poses.shape[1]} frames for a sequence of {F} frames")
+        errors = sequence_point_errors(csps, frames, motions.poses[0])
+        try:
+            labels, _ = dominant_split(errors, p.method, p.k_dominant, p.k_other, p.min_other_share)
+        except ValueError as exc:
+            raise StageError(str(exc)) from None
+        seg = Segmentation.for_points(points, labels, p.part_names)
+        dominant = RigidMotions(
+            motions.poses[:1], (p.part_names[0],), motions.frame_names, motions.reference_frame, motions.residuals[:1]
+        )
+        return {"segmentation": seg, "motions": dominant}
+
+    @staticmethod
+    def _dominant_motion(
+        ctx: Context, p: DominantMotionParams, csps: list[CSPSet], frames: list[FrameImages], names: list[str]
+    ) -> RigidMotions:
+        if p.reference >= len(frames):
+            raise StageError(f"reference frame {p.reference} outside 0..{len(frames) - 1}")
+        rng = ctx.rng()
+        fit = []
+        for c in csps:
+            keep = np.arange(len(c))
+            if 0 < p.max_points < len(keep):
+                keep = np.sort(rng.choice(keep, p.max_points, replace=False))
+            fit.append(c.subset(keep))
+        try:
+            poses, _ = align_sequence(
+                fit,
+                frames,
+                p.reference,
+                p.strategy,
+                progress=lambda done, total, msg: ctx.progress("dominant motion", done, total),
+                options=AlignOptions(),
+            )
+        except ValueError as exc:
+            raise StageError(str(exc)) from None
+        return RigidMotions(poses[None], ("dominant",), tuple(names), p.reference, np.full((1, len(frames)), np.nan))

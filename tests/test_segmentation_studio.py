@@ -1,0 +1,89 @@
+"""The dominant-motion initializer end to end on small studio exercise captures, scored against the
+studio's per-pixel part labels."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from kinehull.artifacts import Segmentation, SurfacePoints
+from kinehull.pipeline import build_pipeline
+from kinehull.recording.mcap_store import read_run
+from kinehull.runner import RunError, run_pipeline
+from kinehull_plugins.segmentation import NEITHER, OTHER, csp_true_labels
+from kinehull_plugins.sources.studio import StudioParams
+from kinehull_plugins.studio.body import PART_NAMES
+from kinehull_plugins.studio.capture import LABEL_BACKGROUND, StudioCapture
+
+SOURCE = {"frames": 6, "width": 160, "height": 120, "light": "lambert"}
+#: The studio parts that move in each exercise (the "other" part); the rest is the dominant one.
+MOVING = {
+    "exercise:left_shoulder": ("left_upper_arm", "left_lower_arm"),
+    "exercise:left_elbow": ("left_lower_arm",),
+}
+
+
+def pipeline(motion: str) -> dict:
+    return {
+        "nodes": {
+            "source": {"kind": "source", "plugin": "studio", "params": {**SOURCE, "motion": motion}},
+            "csp": {"kind": "csp", "plugin": "bounding-edge", "inputs": {"sequence": "source.sequence"}},
+            "init": {
+                "kind": "initializer",
+                "plugin": "dominant-motion",
+                "inputs": {"points": "csp.points", "sequence": "source.sequence"},
+            },
+        }
+    }
+
+
+def scores(motion: str, points: SurfacePoints, seg: Segmentation) -> dict[str, float]:
+    """right: share of the CSPs given a part that are on their true part (of those with a true
+    label); neither: share of all CSPs labelled neither; recall: share of the moving part's CSPs
+    labelled other."""
+    cap = StudioCapture(StudioParams(**SOURCE, motion=motion).spec())
+    moving = [PART_NAMES.index(p) for p in MOVING[motion]]
+    right = given = n_neither = total = n_moving = found = 0
+    for k, f in enumerate(points.frames):
+        _, _, labels = cap.render_frame(k)
+        true = csp_true_labels(f["positions"], f["camera"], cap.cameras, labels, LABEL_BACKGROUND)
+        want = np.where(np.isin(true, moving), OTHER, 0)
+        lab = seg.labels[k]
+        known = true >= 0
+        decided = known & (lab != NEITHER)
+        right += int((lab[decided] == want[decided]).sum())
+        given += int(decided.sum())
+        n_neither += int((lab == NEITHER).sum())
+        total += len(lab)
+        n_moving += int((known & (want == OTHER)).sum())
+        found += int((known & (want == OTHER) & (lab == OTHER)).sum())
+    return {"right": right / given, "neither": n_neither / total, "recall": found / n_moving}
+
+
+@pytest.mark.parametrize(
+    ("motion", "min_right", "max_neither", "min_recall"),
+    [
+        # measured (6 frames, 160x120, 8 cameras, Lambertian light): right 0.988, neither 0.051,
+        # recall 0.83
+        ("exercise:left_shoulder", 0.97, 0.10, 0.65),
+        # measured: right 0.979, neither 0.067, recall 0.62 (a smaller limb)
+        ("exercise:left_elbow", 0.96, 0.10, 0.45),
+    ],
+)
+def test_dominant_motion_segments_an_exercise(registry, tmp_path, motion, min_right, max_neither, min_recall):
+    result = run_pipeline(build_pipeline(pipeline(motion), registry), tmp_path / "run", registry, log=lambda s: None)
+    points = result.output("csp", "points")
+    seg = result.output("init", "segmentation")
+    assert isinstance(points, SurfacePoints) and isinstance(seg, Segmentation)
+    seg.check_points(points)
+    assert seg.part_names == ("dominant", "other")
+    s = scores(motion, points, seg)
+    assert s["right"] >= min_right and s["neither"] <= max_neither and s["recall"] >= min_recall, s
+    recorded = read_run(tmp_path / "run" / "run.mcap").output("init", "segmentation")
+    assert recorded.same_as(seg)
+
+
+def test_a_rigid_turntable_has_no_second_part(registry, tmp_path):
+    raw = pipeline("turntable:5")
+    with pytest.raises(RunError, match="nothing seems to move differently"):
+        run_pipeline(build_pipeline(raw, registry), tmp_path / "run", registry, log=lambda s: None)
