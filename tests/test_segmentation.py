@@ -157,3 +157,16 @@ def test_true_labels_from_the_label_image():
     labels[0, 50:60, 40:50] = 3
     X = cam.center + cam.pixel_rays(np.array([[45.0, 55.0], [50.0, 55.0], [10.0, 10.0]])) * 2.0
     np.testing.assert_array_equal(csp_true_labels(X, np.array([0, 0, 0]), [cam], labels, 255), [3, 3, -1])
+
+
+def test_draws_the_points_coloured_by_part(tmp_path):
+    import rerun as rr
+
+    seg = Segmentation.for_points(points([3, 2]), [np.array([0, 1, -1]), np.array([1, 1])], ("a", "b"))
+    rec = rr.RecordingStream("test")
+    rec.save(str(tmp_path / "s.rrd"))
+    seg.log_rerun(rec, "seg")
+    rec.flush()
+    rec.disconnect()
+    summary = rr.chunk.RrdReader(str(tmp_path / "s.rrd")).stream().collect().summary()
+    assert "Points3D:colors" in summary and "Points3D:positions" in summary
