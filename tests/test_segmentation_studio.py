@@ -87,3 +87,26 @@ def test_a_rigid_turntable_has_no_second_part(registry, tmp_path):
     raw = pipeline("turntable:5")
     with pytest.raises(RunError, match="nothing seems to move differently"):
         run_pipeline(build_pipeline(raw, registry), tmp_path / "run", registry, log=lambda s: None)
+
+
+def measure() -> None:
+    """Print the figures of docs/segmentation.md: ``.venv/bin/python tests/test_segmentation_studio.py``."""
+    import tempfile
+    from pathlib import Path
+
+    from kinehull.registry import load_registry
+
+    global SOURCE
+    base, reg = dict(SOURCE), load_registry()
+    for change in ({}, {"frames": 8}, {"width": 320, "height": 240}, {"light": "none"}):
+        SOURCE = {**base, **change}
+        for motion in MOVING:
+            out = Path(tempfile.mkdtemp()) / "run"
+            r = run_pipeline(build_pipeline(pipeline(motion), reg), out, reg, log=lambda s: None)
+            s = scores(motion, r.output("csp", "points"), r.output("init", "segmentation"))  # type: ignore[arg-type]
+            figures = ", ".join(f"{k} {v:.3f}" for k, v in s.items())
+            print(f"{motion} {SOURCE}: {figures}, init {r.nodes['init'].wall_s:.1f} s", flush=True)
+
+
+if __name__ == "__main__":
+    measure()

@@ -54,8 +54,8 @@ def sequence_point_errors(
     meets a few bad pairs (occluded by the moving limb, or turned into the contour band there), and
     one of them would decide a mean; pairs to every frame, not just the neighbours, because a limb
     moves further over longer gaps. On the studio's shoulder exercise (6 frames, 160x120) it put
-    87% of the moving arm's CSPs above the dominant part's spread against 77% for the mean over
-    the neighbouring pairs (docs/segmentation.md). NaN where the CSP is not usable.
+    87% of the moving arm's CSPs above median + 2.5 MAD of the log error, against 77% for the mean
+    over the neighbouring pairs (docs/segmentation.md). NaN where the CSP is not usable.
     """
     F = len(frames)
     if F < 2:
