@@ -9,7 +9,7 @@ from aligner_fixtures import SMALL_MOTION, frame, key
 from kinehull.geometry.rigid import apply
 from kinehull_plugins.aligner import FrameError
 from kinehull_plugins.aligner.visibility import pair_weights
-from kinehull_plugins.segmentation import classify, motion_point_errors, sequence_point_errors
+from kinehull_plugins.segmentation import classify, motion_point_errors, part_point_errors, sequence_point_errors
 
 
 def test_errors_under_the_true_and_a_wrong_motion():
@@ -19,7 +19,9 @@ def test_errors_under_the_true_and_a_wrong_motion():
     wrong = motion_point_errors(c1, f1, f2, np.eye(4))  # the scene moved ~4 deg, ~4 cm
     # measured: median 15 against 4000, 90th percentile 47 against 12000
     assert np.median(true) < 50 and np.median(wrong) > 1000
-    lab = classify(np.stack([true, wrong]), tau=10.0)
+    both = part_point_errors(c1, f1, f2, np.stack([SMALL_MOTION, np.eye(4)]))
+    np.testing.assert_array_equal(both, np.stack([true, wrong]))
+    lab = classify(both, tau=10.0)
     # measured: 98.2% to the true motion, 1.8% to the wrong one (points that hardly move)
     assert (lab == 0).mean() > 0.97 and (lab == 1).mean() < 0.03
     # the per-point errors are the aligner's error model, split by point

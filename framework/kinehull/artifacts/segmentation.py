@@ -97,10 +97,6 @@ class Segmentation(Artifact):
         P = self.n_parts
         return np.stack([np.bincount(np.where(a == NEITHER, P, a), minlength=P + 1) for a in self.labels])
 
-    def part_mask(self, frame: int, part: int) -> np.ndarray:
-        """(N_t,) bool: the points of ``frame`` labelled ``part`` (or NEITHER)."""
-        return self.labels[frame] == part
-
     def to_records(self) -> Iterator[Record]:
         yield {"part_names": list(self.part_names), "frame_names": list(self.frame_names)}, {}
         for k, (lab, pos) in enumerate(zip(self.labels, self.positions)):

@@ -5,7 +5,7 @@ arrays; ``plugin.py`` holds the stage. See docs/segmentation.md.
 
 from .classify import NEITHER, RULES, classify
 from .dominant import DOMINANT, OTHER, Thresholds, UnimodalError, dominant_split, error_thresholds, split_by_error
-from .point_error import motion_point_errors, sequence_point_errors
+from .point_error import motion_point_errors, part_point_errors, sequence_point_errors
 from .truth import csp_true_labels
 
 __all__ = [
@@ -20,6 +20,7 @@ __all__ = [
     "dominant_split",
     "error_thresholds",
     "motion_point_errors",
+    "part_point_errors",
     "sequence_point_errors",
     "split_by_error",
 ]

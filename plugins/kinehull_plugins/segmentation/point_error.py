@@ -41,6 +41,19 @@ def motion_point_errors(
     return out
 
 
+def part_point_errors(
+    csps: CSPSet,
+    source: FrameImages,
+    target: FrameImages,
+    motions: np.ndarray,
+    options: ErrorOptions = DEFAULT_ERROR,
+    visibility: str = "transfer",
+) -> np.ndarray:
+    """(P, N) errors of the CSPs of ``source`` under each of P part motions (P, 4, 4) into ``target``:
+    ``E_p(W) = E(W; M_p)`` of Eq. 5-6, the input of ``classify`` (Eq. 7)."""
+    return np.stack([motion_point_errors(csps, source, target, M, options, visibility) for M in motions])
+
+
 def sequence_point_errors(
     csps_per_frame: list[CSPSet],
     frames: list[FrameImages],
