@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from kinehull.artifacts import Segmentation, SurfacePoints
+from kinehull.artifacts import RigidMotions, Segmentation, SurfacePoints
 from kinehull.pipeline import build_pipeline
 from kinehull.recording.mcap_store import read_run
 from kinehull.runner import RunError, run_pipeline
@@ -81,6 +81,29 @@ def test_dominant_motion_segments_an_exercise(registry, tmp_path, motion, min_ri
     assert s["right"] >= min_right and s["neither"] <= max_neither and s["recall"] >= min_recall, s
     recorded = read_run(tmp_path / "run" / "run.mcap").output("init", "segmentation")
     assert recorded.same_as(seg)
+
+
+def test_a_given_dominant_motion_is_used_and_runs_are_deterministic(registry, tmp_path):
+    motion = "exercise:left_shoulder"
+    raw = pipeline(motion)
+    raw["nodes"]["align"] = {
+        "kind": "aligner",
+        "plugin": "temporal-sfs-lm",
+        "inputs": {"points": "csp.points", "sequence": "source.sequence"},
+    }
+    raw["nodes"]["init"]["inputs"]["motions"] = "align.motions"
+    runs = [
+        run_pipeline(build_pipeline(raw, registry), tmp_path / f"r{i}", registry, log=lambda s: None) for i in (0, 1)
+    ]
+    given = runs[0].output("align", "motions")
+    used = runs[0].output("init", "motions")
+    assert isinstance(given, RigidMotions) and isinstance(used, RigidMotions)
+    np.testing.assert_array_equal(used.poses, given.poses)
+    seg = runs[0].output("init", "segmentation")
+    assert isinstance(seg, Segmentation) and seg.same_as(runs[1].output("init", "segmentation"))
+    s = scores(motion, runs[0].output("csp", "points"), seg)  # type: ignore[arg-type]
+    assert s["right"] >= 0.97 and s["neither"] <= 0.10 and s["recall"] >= 0.65, s
+    assert runs[0].nodes["init"].warnings == []
 
 
 def test_a_rigid_turntable_has_no_second_part(registry, tmp_path):
