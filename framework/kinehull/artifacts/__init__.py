@@ -8,6 +8,7 @@ from kinehull.artifacts.joints import Joint, Joints
 from kinehull.artifacts.motion import RigidMotions
 from kinehull.artifacts.points import SurfacePoints
 from kinehull.artifacts.rig import CameraRig
+from kinehull.artifacts.segmentation import Segmentation
 from kinehull.artifacts.sequence import FileFrames, FrameViews, InMemoryFrames, MultiViewSequence
 from kinehull.artifacts.view_files import SourceFileError, ViewFiles, easymocap_files
 
@@ -26,6 +27,7 @@ __all__ = [
     "MultiViewSequence",
     "Record",
     "RigidMotions",
+    "Segmentation",
     "SourceFileError",
     "SurfacePoints",
     "ViewFiles",
