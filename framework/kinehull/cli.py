@@ -11,8 +11,8 @@ from pathlib import Path
 from typing import Literal, get_args
 
 from kinehull import __version__
+from kinehull.errors import InputError
 from kinehull.executor import make_executor
-from kinehull.io.easymocap import CaptureError
 from kinehull.pipeline import Pipeline, PipelineError, load_pipeline
 from kinehull.recording import rrd_lock
 from kinehull.recording.mcap_store import NotARecordingError
@@ -237,7 +237,7 @@ def build_parser(registry: Registry) -> argparse.ArgumentParser:
 
 
 #: Errors that explain a bad input (file, parameter, folder): one line, never a traceback.
-INPUT_ERRORS = (PipelineError, RegistryError, ReviewError, CaptureError, RunDirError, NotARecordingError)
+INPUT_ERRORS = (PipelineError, RegistryError, ReviewError, InputError, RunDirError, NotARecordingError)
 
 
 def _notes(exc: BaseException) -> str:
