@@ -22,6 +22,7 @@ def kinehull_register_stages(register):  # type: ignore[no-untyped-def]
     from kinehull_plugins.hull.plugin import RefinedVoxelHull, VoxelCarving
     from kinehull_plugins.joints.plugin import RobustSvdJoint, SvdJoint
     from kinehull_plugins.segmentation.plugin import DominantMotion
+    from kinehull_plugins.segmentation.refiner import ScrTcr
     from kinehull_plugins.sources.easymocap import EasyMocapSource
     from kinehull_plugins.sources.middlebury_stage import MiddleburySource
     from kinehull_plugins.sources.studio import StudioSource
@@ -43,6 +44,7 @@ def kinehull_register_stages(register):  # type: ignore[no-untyped-def]
         CspsPly,
         MotionsJson,
         DominantMotion,
+        ScrTcr,
     ):
         register(stage)
 

@@ -1,0 +1,150 @@
+"""The SCR / TCR rules on small arrays, and the ``refiner/scr-tcr`` stage on a studio exercise with
+the true part motions, scored against the studio's part labels."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from test_segmentation_studio import SOURCE, pipeline, scores
+
+from kinehull.artifacts import GroundTruth, MultiViewSequence, RigidMotions, Segmentation, SurfacePoints
+from kinehull.pipeline import build_pipeline
+from kinehull.registry import Registry
+from kinehull.runner import run_pipeline
+from kinehull.stage import Context
+from kinehull_plugins.csp.contours import contour_neighbours
+from kinehull_plugins.evaluation.plugin import true_relative_motions
+from kinehull_plugins.segmentation import NEITHER
+from kinehull_plugins.segmentation.refiner import ScrTcr, ScrTcrParams, direction_labels, frame_inputs
+from kinehull_plugins.segmentation.rules import apply_rules, spatial_coherency, temporal_consistency
+from kinehull_plugins.studio.body import PART_NAMES
+
+N = NEITHER
+
+
+def ring(n: int) -> np.ndarray:
+    """(n, 2) neighbours of n points in order on one closed contour."""
+    return contour_neighbours(np.zeros(n, int), np.zeros(n, int), np.arange(n))
+
+
+def test_an_isolated_label_on_a_contour_becomes_neither():
+    lab = np.array([0, 0, 0, 1, 0, 0, 1, 1, 1, 0])
+    # the lone 1 at 3 and its neighbours 2 and 4, and the run ends 5..9 (cyclic: 9 sits beside 0)
+    want = np.array([0, 0, N, N, N, N, N, 1, N, N])
+    np.testing.assert_array_equal(spatial_coherency(lab, ring(10)), want)
+    assert spatial_coherency(lab, ring(10)).dtype == np.int16
+
+
+def test_scr_keeps_uniform_contours_and_drops_points_without_neighbours():
+    np.testing.assert_array_equal(spatial_coherency(np.ones(5, int), ring(5)), np.ones(5))
+    # two cameras' contours interleaved in row order: neighbours come from the keys, not the rows
+    cam = np.array([0, 1, 0, 1, 0, 1])
+    nb = contour_neighbours(cam, np.zeros(6, int), np.arange(6))
+    np.testing.assert_array_equal(spatial_coherency(np.array([0, 1, 0, 1, 0, 1]), nb), [0, 1, 0, 1, 0, 1])
+    lone = contour_neighbours(np.array([0, 1]), np.zeros(2, int), np.zeros(2, int))
+    np.testing.assert_array_equal(spatial_coherency(np.array([0, 1]), lone), [N, N])
+    with pytest.raises(ValueError, match="neighbours"):
+        spatial_coherency(np.zeros(3, int), ring(4))
+
+
+def test_tcr_keeps_agreeing_labels_only():
+    fwd = np.array([0, 1, N, 0, 1])
+    bwd = np.array([0, 0, 1, N, 1])
+    np.testing.assert_array_equal(temporal_consistency([fwd, bwd]), [0, N, N, N, 1])
+    np.testing.assert_array_equal(temporal_consistency([fwd]), fwd)  # an end frame: one direction
+    with pytest.raises(ValueError):
+        temporal_consistency([])
+
+
+def test_apply_rules_switches_each_rule():
+    fwd = np.array([0, 0, 1, 0, 0, 0])
+    bwd = np.array([0, 0, 0, 0, 0, 1])
+    nb = ring(6)
+    np.testing.assert_array_equal(apply_rules([fwd, bwd], nb, False, False), fwd)
+    np.testing.assert_array_equal(apply_rules([fwd, bwd], nb, False, True), [0, 0, N, 0, 0, N])
+    np.testing.assert_array_equal(apply_rules([fwd, bwd], nb, True, False), [0, N, N, N, 0, 0])
+    np.testing.assert_array_equal(apply_rules([fwd, bwd], nb, True, True), [N, N, N, N, N, N])
+
+
+# --- the studio shoulder exercise with the true motions ------------------------------------------
+
+MOTION = "exercise:left_shoulder"
+#: the dominant part (the rest of the body moves with the torso) and the moving limb
+TRUE_PARTS = ("torso", "left_upper_arm")
+COMBOS = {"none": (False, False), "SCR": (True, False), "TCR": (False, True), "both": (True, True)}
+
+
+def capture(registry: Registry, tmp_path: Path) -> tuple[SurfacePoints, MultiViewSequence, RigidMotions]:
+    raw = pipeline(MOTION)
+    del raw["nodes"]["init"]
+    r = run_pipeline(build_pipeline(raw, registry), tmp_path / "run", registry, log=lambda s: None)
+    points, sequence, gt = r.output("csp", "points"), r.output("source", "sequence"), r.output("source", "ground_truth")
+    assert isinstance(points, SurfacePoints) and isinstance(sequence, MultiViewSequence)
+    assert isinstance(gt, GroundTruth)
+    poses = np.stack([true_relative_motions(gt, PART_NAMES.index(p), 0) for p in TRUE_PARTS])
+    motions = RigidMotions(
+        poses, ("dominant", "other"), tuple(sequence.frame_names), 0, np.full(poses.shape[:2], np.nan)
+    )
+    return points, sequence, motions
+
+
+def combo_scores(
+    points: SurfacePoints, sequence: MultiViewSequence, motions: RigidMotions, tau: float, rule: str
+) -> dict[str, dict[str, float]]:
+    csps, frames = frame_inputs(points, sequence)
+    directions = direction_labels(csps, frames, motions.poses, tau, rule)
+    nbs = [contour_neighbours(f["camera"], f["contour"], f["contour_index"]) for f in points.frames]
+    out = {}
+    for name, (spatial, temporal) in COMBOS.items():
+        labels = [apply_rules(d, nb, spatial, temporal) for d, nb in zip(directions, nbs)]
+        out[name] = scores(MOTION, points, Segmentation.for_points(points, labels, motions.part_names))
+    return out
+
+
+def context(tmp_path: Path) -> Context:
+    def unused(*args: object) -> None:
+        raise AssertionError("not used")
+
+    return Context("refine", tmp_path, unused, lambda *a: None, unused, unused)
+
+
+def test_the_rules_raise_accuracy_on_the_shoulder_exercise(registry, tmp_path):
+    points, sequence, motions = capture(registry, tmp_path)
+    s = combo_scores(points, sequence, motions, 10.0, "margin")
+    # measured (docs/segmentation.md): right none 0.970, SCR 0.992, TCR 0.986, both 0.996; neither
+    # with both rules 0.117
+    assert s["both"]["right"] >= max(s["SCR"]["right"], s["TCR"]["right"]) >= s["none"]["right"], s
+    assert s["both"]["right"] >= 0.99 and s["none"]["right"] >= 0.95, s
+    assert s["both"]["neither"] <= 0.15 and s["both"]["recall"] >= 0.55, s
+    assert registry.get("refiner", "scr-tcr") is ScrTcr
+    stage = ScrTcr(ScrTcrParams())
+    first = stage.run(context(tmp_path), points=points, sequence=sequence, motions=motions)
+    seg = first["segmentation"]
+    assert isinstance(seg, Segmentation) and first["changes"] is None
+    seg.check_points(points)
+    assert scores(MOTION, points, seg) == s["both"]
+    again = stage.run(context(tmp_path), points=points, sequence=sequence, motions=motions, segmentation=seg)
+    ScrTcr.check_outputs(again)
+    assert again["segmentation"].same_as(seg) and again["changes"].scalars["labels_changed"] == 0
+    flipped = Segmentation.for_points(points, [np.zeros_like(a) for a in seg.labels], seg.part_names)
+    ch = stage.run(context(tmp_path), points=points, sequence=sequence, motions=motions, segmentation=flipped)
+    assert ch["changes"].scalars["labels_changed"] == sum(int((a != 0).sum()) for a in seg.labels)
+
+
+def measure() -> None:
+    """Print the table of docs/segmentation.md: ``.venv/bin/python tests/test_segmentation_refiner.py``."""
+    import tempfile
+
+    from kinehull.registry import load_registry
+
+    points, sequence, motions = capture(load_registry(), Path(tempfile.mkdtemp()))
+    print(f"{MOTION} {SOURCE}")
+    for rule, tau in (("margin", 10.0), ("margin", 100.0), ("ratio", 0.5)):
+        for name, sc in combo_scores(points, sequence, motions, tau, rule).items():
+            print(f"{rule} {tau:g} {name}: " + ", ".join(f"{k} {v:.3f}" for k, v in sc.items()), flush=True)
+
+
+if __name__ == "__main__":
+    measure()
