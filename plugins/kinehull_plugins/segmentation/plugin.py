@@ -13,6 +13,7 @@ from kinehull_plugins.aligner.align import AlignOptions
 from kinehull_plugins.aligner.csp_set import CSPSet
 from kinehull_plugins.aligner.frames import FrameImages
 from kinehull_plugins.aligner.sequence import align_sequence
+from kinehull_plugins.segmentation.inputs import frame_inputs
 
 from .dominant import dominant_split
 from .point_error import sequence_point_errors
@@ -60,11 +61,7 @@ class DominantMotion(Stage):
             raise StageError(f"{len(points)} frames of points for a sequence of {F} frames")
         if F < 2:
             raise StageError("dominant-motion segmentation needs at least two frames")
-        csps = [CSPSet(f["positions"], f["colors"], f["visible"]) for f in points.frames]
-        frames = []
-        for k, name in enumerate(sequence.frame_names):
-            views = sequence.frame(k)
-            frames.append(FrameImages(sequence.rig.cameras, np.stack(views.images), np.stack(views.masks), name))
+        csps, frames = frame_inputs(points, sequence)
         if motions is None:
             motions = self._dominant_motion(ctx, p, csps, frames, sequence.frame_names)
         elif motions.poses.shape[1] != F:

@@ -16,18 +16,9 @@ from kinehull_plugins.aligner.frames import FrameImages
 from kinehull_plugins.csp.contours import contour_neighbours
 
 from .classify import classify
+from .inputs import frame_inputs
 from .point_error import part_point_errors
 from .rules import apply_rules
-
-
-def frame_inputs(points: SurfacePoints, sequence: MultiViewSequence) -> tuple[list[CSPSet], list[FrameImages]]:
-    """Per frame, the CSPs and the images that the error model (``part_point_errors``) takes."""
-    csps = [CSPSet(f["positions"], f["colors"], f["visible"]) for f in points.frames]
-    frames = []
-    for k, name in enumerate(sequence.frame_names):
-        views = sequence.frame(k)
-        frames.append(FrameImages(sequence.rig.cameras, np.stack(views.images), np.stack(views.masks), name))
-    return csps, frames
 
 
 def direction_labels(
