@@ -17,27 +17,6 @@ from kinehull.recording.rrd_convert import McapToRerun
 from kinehull.runner import RunError, run_pipeline
 from kinehull.stage import Context
 
-
-def em_pipeline(step: dict, iterations: int = 3) -> dict:
-    return {
-        "nodes": {
-            "src": {"kind": "source", "plugin": "toy-spheres", "params": {"frames": 1}},
-            "hull": {
-                "kind": "hull",
-                "plugin": "voxel-carving",
-                "inputs": {"sequence": "src.sequence"},
-                "params": {"resolution": 8},
-            },
-            "em": {
-                "kind": "segmentation",
-                "plugin": "toy-repeat",
-                "inputs": {"hull": "hull.hull"},
-                "params": {"iterations": iterations, "step": step},
-            },
-        }
-    }
-
-
 VIOLATIONS = {  # after "sub-stage evaluator/toy-misbehave: "
     "list": r"run\(\) returned list, expected a dict of outputs",
     "port": r"run\(\) returned outputs \['metric'\], the stage declares \['metrics'\]",
@@ -48,7 +27,7 @@ VIOLATIONS = {  # after "sub-stage evaluator/toy-misbehave: "
 
 @pytest.mark.parametrize("how", VIOLATIONS)
 def test_a_sub_stage_breaking_its_output_contract_fails_the_node_naming_sub_stage_and_port(registry, tmp_path, how):
-    pipeline = build_pipeline(em_pipeline({"plugin": "toy-misbehave", "how": how}), registry)
+    pipeline = build_pipeline(toy_plugins.em_pipeline({"plugin": "toy-misbehave", "how": how}), registry)
     prefix = r"node 'em' \(segmentation/toy-repeat\) failed: TypeError: sub-stage evaluator/toy-misbehave: "
     with pytest.raises(RunError, match=prefix + VIOLATIONS[how]):
         run_pipeline(pipeline, tmp_path / "r", registry, log=lambda s: None)
@@ -106,7 +85,7 @@ def test_each_iteration_is_recorded_and_drawn_while_the_next_one_runs(registry, 
         return volume(self, ctx, hull)
 
     monkeypatch.setattr(toy_plugins.Volume, "run", waits_for_the_last_iteration)
-    pipeline = build_pipeline(em_pipeline({"plugin": "toy-volume", "scale": 2}), registry)
+    pipeline = build_pipeline(toy_plugins.em_pipeline({"plugin": "toy-volume", "scale": 2}), registry)
     result = run_pipeline(pipeline, tmp_path / "em", registry, log=lambda s: None)
     assert waited == [True, True, True]
     assert len(told) == 6  # src, hull, iterations 0..2, em
@@ -133,7 +112,7 @@ def test_iterations_of_a_recording_without_iteration_marks_are_drawn_with_their_
     from kinehull.recording.mcap_store import McapRecorder
 
     monkeypatch.setattr(McapRecorder, "write_iteration", lambda self, node, k: self._file.tell())
-    pipeline = build_pipeline(em_pipeline({"plugin": "toy-volume"}, iterations=2), registry)
+    pipeline = build_pipeline(toy_plugins.em_pipeline({"plugin": "toy-volume"}, iterations=2), registry)
     run_pipeline(pipeline, tmp_path / "em", registry, log=lambda s: None)
     drawn = Drawn()
     McapToRerun(McapFile(Path(tmp_path / "em" / "run.mcap")), drawn).advance()  # type: ignore[arg-type]

@@ -323,3 +323,24 @@ class BadCommandsPlugin:
     @hookimpl
     def kinehull_add_commands(subparsers):  # type: ignore[no-untyped-def]
         raise ValueError("no commands today")
+
+
+def em_pipeline(step: dict, iterations: int = 3) -> dict:
+    """A raw pipeline: toy spheres, a hull, and the toy composite iterating ``step`` over it."""
+    return {
+        "nodes": {
+            "src": {"kind": "source", "plugin": "toy-spheres", "params": {"frames": 1}},
+            "hull": {
+                "kind": "hull",
+                "plugin": "voxel-carving",
+                "inputs": {"sequence": "src.sequence"},
+                "params": {"resolution": 8},
+            },
+            "em": {
+                "kind": "segmentation",
+                "plugin": "toy-repeat",
+                "inputs": {"hull": "hull.hull"},
+                "params": {"iterations": iterations, "step": step},
+            },
+        }
+    }

@@ -18,8 +18,9 @@ from kinehull.artifacts import codec
 from kinehull.artifacts.base import Artifact
 from kinehull.artifacts.codec import Record
 from kinehull.artifacts.rig import CameraRig
-from kinehull.artifacts.view_files import ViewFiles, decode_view
+from kinehull.artifacts.view_files import ViewFiles
 from kinehull.geometry.camera import Camera
+from kinehull.io.easymocap import decode_view
 
 
 @dataclass(frozen=True)

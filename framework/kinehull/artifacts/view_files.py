@@ -3,7 +3,8 @@ colour image and a silhouette mask, with each file's size and SHA-256 so that a 
 the files it reads are the ones the run read.
 
 Decoding is one rule for every reader (the run, its replay, the rerun writer): a colour image as
-OpenCV decodes it, converted to RGB; a mask by the rule of ``kinehull.io.silhouettes``.
+OpenCV decodes it, converted to RGB; a mask by the rule of ``kinehull.io.silhouettes``
+(``kinehull.io.easymocap.decode_view``, which ``read_view`` uses too).
 """
 
 from __future__ import annotations
@@ -12,16 +13,12 @@ import hashlib
 from dataclasses import dataclass
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 from kinehull.artifacts.codec import Record
 from kinehull.errors import InputError
 from kinehull.io import easymocap
-from kinehull.io.silhouettes import MaskError, decode_mask
 
-#: IMREAD_REDUCED_* flags by factor: JPEG decodes straight to 1/2, 1/4, 1/8 size (DCT scaling).
-_REDUCED = {1: (cv2.IMREAD_COLOR, cv2.IMREAD_GRAYSCALE), 2: (17, 16), 4: (33, 32), 8: (65, 64)}
 DIGEST_BYTES = 32
 
 
@@ -109,20 +106,6 @@ def _read(path: Path) -> bytes:
         return path.read_bytes()
     except OSError as exc:
         raise SourceFileError(f"{path}: cannot be read ({exc.strerror or exc})") from None
-
-
-def decode_view(image: bytes, mask: bytes, paths: tuple[Path, Path], factor: int = 1) -> tuple[np.ndarray, np.ndarray]:
-    """File bytes -> (H, W, 3) uint8 RGB image and (H, W) bool silhouette, both reduced by
-    ``factor`` (1, 2, 4 or 8) when asked (for looking at only: JPEG decodes reduced directly)."""
-    img_flag, mask_flag = _REDUCED[factor]
-    img = cv2.imdecode(np.frombuffer(image, np.uint8), img_flag)
-    if img is None:
-        raise SourceFileError(f"{paths[0]}: unreadable image")
-    try:
-        silhouette = decode_mask(mask, cv2.IMREAD_UNCHANGED if factor == 1 else mask_flag).silhouette
-    except MaskError as exc:
-        raise SourceFileError(f"{paths[1]}: {exc}") from None
-    return cv2.cvtColor(img, cv2.COLOR_BGR2RGB), silhouette
 
 
 def easymocap_files(root: Path, cameras: list[str], frames: list[str], embed: bool = False) -> ViewFiles:

@@ -288,14 +288,36 @@ def _check_shape(path: Path, label: str, shape: tuple[int, ...], camera: Camera)
         )
 
 
+#: IMREAD_REDUCED_* flags by factor: JPEG decodes straight to 1/2, 1/4, 1/8 size (DCT scaling).
+_REDUCED = {1: (cv2.IMREAD_COLOR, cv2.IMREAD_GRAYSCALE), 2: (17, 16), 4: (33, 32), 8: (65, 64)}
+
+
+def decode_view(image: bytes, mask: bytes, paths: tuple[Path, Path], factor: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    """One view's file bytes -> (H, W, 3) uint8 RGB image and (H, W) bool silhouette (the rule of
+    ``kinehull.io.silhouettes``), both reduced by ``factor`` (1, 2, 4 or 8) when asked (for
+    looking at only: JPEG decodes reduced directly). Every reader of a view decodes it here."""
+    img_flag, mask_flag = _REDUCED[factor]
+    img = cv2.imdecode(np.frombuffer(image, np.uint8), img_flag)
+    if img is None:
+        raise CaptureError(f"{paths[0]}: unreadable image")
+    try:
+        silhouette = silhouettes.decode_mask(mask, cv2.IMREAD_UNCHANGED if factor == 1 else mask_flag).silhouette
+    except MaskError as exc:
+        raise CaptureError(f"{paths[1]}: {exc}") from None
+    return cv2.cvtColor(img, cv2.COLOR_BGR2RGB), silhouette
+
+
 def read_view(root: Path, camera: Camera, frame: str) -> tuple[np.ndarray, np.ndarray]:
     """Colour image (H, W, 3) uint8 RGB and silhouette (H, W) bool of one camera at one frame."""
-    img_path = frame_path(root, "images", camera.name, frame)
-    img = cv2.imread(str(img_path), cv2.IMREAD_COLOR)
-    if img is None:
-        raise CaptureError(f"{img_path}: unreadable image (camera {camera.name!r}, frame {frame!r})")
-    _check_shape(img_path, "image", img.shape, camera)
-    return cv2.cvtColor(img, cv2.COLOR_BGR2RGB), read_mask(root, camera, frame).silhouette
+    paths = (frame_path(root, "images", camera.name, frame), frame_path(root, "masks", camera.name, frame))
+    try:
+        data = [p.read_bytes() for p in paths]
+    except OSError as exc:
+        raise CaptureError(f"{exc.filename}: cannot be read ({exc.strerror or exc})") from None
+    image, silhouette = decode_view(data[0], data[1], paths)
+    for path, label, arr in zip(paths, ("image", "mask"), (image, silhouette)):
+        _check_shape(path, label, arr.shape, camera)
+    return image, silhouette
 
 
 def write_calibration(root: Path, cameras: list[Camera]) -> None:

@@ -22,7 +22,7 @@ from kinehull_plugins.csp.bounding_edges import (
     default_max_lambda,
 )
 from kinehull_plugins.csp.contours import BoundarySamples, sample_boundaries
-from kinehull_plugins.csp.surface_points import CSPArrays, EdgeArcs, _hull_box, footprint
+from kinehull_plugins.csp.surface_points import CSPArrays, EdgeArcs, _hull_box, footprint, seen_by_source
 from kinehull_plugins.hull.carving import inside_silhouettes
 
 _CHUNK = 1 << 22  # line cells rasterised at once (bounds memory at ~200 MB)
@@ -381,11 +381,7 @@ def _visibility(
             tests = points[idx, None, :] + s[idx, :, None] * u[idx, None, :]
             blocked = inside_silhouettes(cameras, masks, tests.reshape(-1, 3), outside_keeps).reshape(len(idx), n_tests)
             vis[idx, c] = ~blocked.any(axis=1)
-    if source is not None:
-        src = np.asarray(source)
-        has = src >= 0
-        vis[np.flatnonzero(has), src[has]] = True
-    return vis
+    return seen_by_source(vis, source)
 
 
 def _colour_stats(

@@ -190,6 +190,12 @@ def _visibility(
         m.height,
         outside_keeps,
     )
+    return seen_by_source(vis, source)
+
+
+def seen_by_source(vis: np.ndarray, source: np.ndarray | None) -> np.ndarray:
+    """vis (N, C) bool with each point's own camera ``source`` (N,) (-1: none) set: a boundary
+    point is seen by the camera whose silhouette made it, whatever the occlusion test says."""
     if source is not None:
         src = np.asarray(source)
         has = src >= 0
