@@ -105,21 +105,7 @@ def run_pipeline(
     preloaded = preloaded or {}
     with claim_run_dir(out_dir, log) as rundir:
         target = rundir.path
-        toml_text = pipeline.to_toml()
-        (target / "pipeline.toml").write_text(toml_text)
-        run_id = str(uuid.uuid4())
-        run_meta = {
-            "run_id": run_id,
-            "pipeline": pipeline.info.name,
-            "pipeline_toml": toml_text,
-            "started": datetime.now(UTC).isoformat(timespec="seconds"),
-            "python": platform.python_version(),
-            "platform": platform.platform(),
-            "packages": json.dumps(package_versions()),
-            "plugins": json.dumps(registry.distributions()),
-            "replayed_from": replayed_from or "",
-        }
-        recorder = RunRecorder(target, run_meta, compression)
+        recorder = RunRecorder(target, _start(pipeline, registry, target, replayed_from), compression)
 
         def record_iteration(node: str, iteration: int, outputs: dict[str, Artifact | None]) -> None:
             recorder.outputs(node, dict(outputs), iteration)
@@ -172,6 +158,23 @@ def run_pipeline(
                 if recorder.rrd_pid is not None:
                     log(f"run.rrd: being finished by the rerun writer (pid {recorder.rrd_pid}); view waits for it")
     return RunResult(out_dir, results)
+
+
+def _start(pipeline: Pipeline, registry: Registry, target: Path, replayed_from: str | None) -> dict[str, str]:
+    """Write the resolved ``pipeline.toml`` into ``target``; returns the run's record."""
+    toml_text = pipeline.to_toml()
+    (target / "pipeline.toml").write_text(toml_text)
+    return {
+        "run_id": str(uuid.uuid4()),
+        "pipeline": pipeline.info.name,
+        "pipeline_toml": toml_text,
+        "started": datetime.now(UTC).isoformat(timespec="seconds"),
+        "python": platform.python_version(),
+        "platform": platform.platform(),
+        "packages": json.dumps(package_versions()),
+        "plugins": json.dumps(registry.distributions()),
+        "replayed_from": replayed_from or "",
+    }
 
 
 def _run_stage(
