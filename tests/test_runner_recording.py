@@ -253,6 +253,67 @@ def test_a_writer_process_dying_mid_run_fails_the_run_but_not_the_mcap(
 
 
 def test_an_output_the_writer_cannot_draw_is_a_warning_and_the_rest_is_drawn(registry, tmp_path):
+    from kinehull.pipeline import build_pipeline
+
+    raw = {
+        "nodes": {
+            "src": {"kind": "source", "plugin": "toy-spheres", "params": {"frames": 1}},
+            "hull": {"kind": "hull", "plugin": "voxel-carving", "inputs": {"sequence": "src.sequence"}},
+            "odd": {"kind": "evaluator", "plugin": "toy-undrawable", "inputs": {"hull": "hull.hull"}},
+            "vol": {"kind": "evaluator", "plugin": "toy-volume", "inputs": {"hull": "hull.hull"}},
+        }
+    }
+    logged: list[str] = []
+    run_pipeline(build_pipeline(raw, registry), tmp_path / "r", registry, log=logged.append)
+    assert any("node 'odd'" in line and "cannot be drawn" in line for line in logged)
+    summary = rrd_summary(tmp_path / "r" / "run.rrd")
+    assert "/hull/hull " in summary and "/vol/metrics/volume_l " in summary and "/odd " in summary
+    assert "/odd/metrics" not in summary
+    assert read_run(tmp_path / "r" / "run.mcap").output("odd", "metrics").scalars == {"v": 1.0}
+
+
+def test_rebuilding_without_an_artifact_type_skips_its_outputs_only(toy_run, tmp_path, monkeypatch):
+    from kinehull.artifacts import ARTIFACT_TYPES
+
+    _, out, _ = toy_run
+    monkeypatch.delitem(ARTIFACT_TYPES, "VoxelHull")  # as if defined in a module this process lacks
+    problems = mcap_to_rrd(out / "run.mcap", tmp_path / "r.rrd")
+    assert problems and all("VoxelHull" in p for p in problems)
+    summary = rrd_summary(tmp_path / "r.rrd")
+    assert "/hull/hull " not in summary and "/hull " in summary and "/source/sequence/cameras/00 " in summary
+
+
+def test_older_recordings_with_one_record_per_frame_still_decode(toy_run):
+    import numpy as np
+
+    _, _, result = toy_run
+    seq = result.output("source", "sequence")
+    old = [r for r in seq.to_records() if r[0].get("part") != "view"]
+    for k in range(len(seq)):
+        v = seq.frame(k)
+        arrays = {f"image_{c}": v.images[c] for c in range(len(seq.rig))}
+        arrays |= {f"mask_{c}": np.packbits(v.masks[c], axis=None) for c in range(len(seq.rig))}
+        old.append(({"part": "frame", "index": k}, arrays))
+    assert type(seq).from_records(old).same_as(seq)
+
+
+def test_keyboard_interrupt_closes_the_recording(registry, toy_pipeline_file, tmp_path, monkeypatch):
+    import toy_plugins
+
+    def interrupted(self, ctx, hull):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(toy_plugins.Volume, "run", interrupted)
+    pipeline, _ = load_pipeline(toy_pipeline_file, registry)
+    with pytest.raises(KeyboardInterrupt):
+        run_pipeline(pipeline, tmp_path / "int", registry, log=lambda s: None)
+    rec = read_run(tmp_path / "int" / "run.mcap")
+    assert rec.status == "interrupted" and not rec.truncated
+    assert rec.nodes["volume"]["status"] == "interrupted"
+    assert "/hull/hull " in rrd_summary(tmp_path / "int" / "run.rrd")
+
+
+def test_composite_stage_records_each_iteration(registry, tmp_path):
     from toy_plugins import em_pipeline
 
     from kinehull.pipeline import build_pipeline
