@@ -226,10 +226,9 @@ def _run_stage(
     _reset_peak_memory()
     t0 = time.perf_counter()
     try:
-        for port, value in inputs.items():
-            if value is None and not node.stage.inputs[port].optional:
-                src, out = node.inputs[port]
-                raise ValueError(f"input {port!r} is required, but {src}.{out} (an optional output) is empty")
+        for port in node.stage.missing_inputs(inputs):
+            src, out = node.inputs[port]
+            raise ValueError(f"input {port!r} is required, but {src}.{out} (an optional output) is empty")
         outputs = stage.run(ctx, **inputs)
         node.stage.check_outputs(outputs)
         for art in outputs.values():

@@ -128,9 +128,8 @@ class Context:
         unknown = sorted(set(inputs) - set(stage.inputs))
         if unknown:
             raise TypeError(f"{where}no input port {unknown[0]!r} (inputs: {', '.join(stage.inputs) or 'none'})")
-        for port, want in stage.inputs.items():
-            if inputs.get(port) is None and not want.optional:
-                raise TypeError(f"{where}input {port!r} is required, but was not given or is None")
+        for port in stage.missing_inputs(inputs):
+            raise TypeError(f"{where}input {port!r} is required, but was not given or is None")
         outputs = stage.run(self, **inputs)
         stage.check_outputs(outputs, where)
         return outputs
@@ -170,6 +169,11 @@ class Stage:
     def describe(cls) -> str:
         """First line of the docstring."""
         return (cls.__doc__ or "").strip().splitlines()[0] if cls.__doc__ else ""
+
+    @classmethod
+    def missing_inputs(cls, inputs: dict[str, Any]) -> list[str]:
+        """The required input ports that ``inputs`` leaves out or gives as None, in declared order."""
+        return [port for port, want in cls.inputs.items() if inputs.get(port) is None and not want.optional]
 
     @classmethod
     def check_outputs(cls, outputs: Any, where: str = "") -> None:

@@ -208,12 +208,10 @@ class _Tokens:
         return value
 
 
-def _hierarchy(tok: _Tokens) -> tuple[list[BvhJoint], list[int]]:
-    """Joints (parents first) and each joint's first motion column, from the HIERARCHY words."""
+def _hierarchy(tok: _Tokens) -> list[BvhJoint]:
+    """Joints (parents first), from the HIERARCHY words."""
     joints: list[BvhJoint] = []
-    channel_start: list[int] = []
     stack: list[int] = []  # open blocks: a joint's index, or -1 for an End Site
-    n_channels = 0
     while (word := tok.peek()) is not None and word.upper() != "MOTION":
         line = tok.line
         up = tok.take("a keyword").upper()
@@ -222,7 +220,6 @@ def _hierarchy(tok: _Tokens) -> tuple[list[BvhJoint], list[int]]:
                 raise tok.error("ROOT must come first, outside every block" if up == "ROOT" else "JOINT outside ROOT")
             parent = next((s for s in reversed(stack) if s >= 0), -1)
             joints.append(BvhJoint(tok.take("a joint name"), parent, np.zeros(3), []))
-            channel_start.append(n_channels)
             if tok.take("'{'") != "{":
                 raise tok.error(f"expected '{{' after {up} {joints[-1].name}", line)
             stack.append(len(joints) - 1)
@@ -253,7 +250,6 @@ def _hierarchy(tok: _Tokens) -> tuple[list[BvhJoint], list[int]]:
             if unknown:
                 raise tok.error(f"unknown channel {unknown[0]!r} (expected Xposition .. Zrotation)", line)
             joints[stack[-1]].channels = names
-            n_channels += len(names)
         else:
             raise tok.error(
                 f"unexpected {word!r} in the HIERARCHY (expected JOINT, End Site, OFFSET, CHANNELS or '}}')"
@@ -262,7 +258,7 @@ def _hierarchy(tok: _Tokens) -> tuple[list[BvhJoint], list[int]]:
         raise tok.error(f"the HIERARCHY ends with {len(stack)} block(s) still open (a missing '}}')")
     if not joints:
         raise tok.error("no joints in the HIERARCHY")
-    return joints, channel_start
+    return joints
 
 
 def _header_value(path: Path, lines: list[str], n: int, label: str) -> str:
@@ -289,8 +285,10 @@ def parse_bvh(path: str | Path) -> BvhClip:
         raise BvhError(f"{path}: line {len(lines)}: no MOTION section")
     tokens = _Tokens(path, lines[:motion_at])
     tokens.take("HIERARCHY")
-    joints, channel_start = _hierarchy(tokens)
-    n_channels = sum(len(j.channels) for j in joints)
+    joints = _hierarchy(tokens)
+    counts = [len(j.channels) for j in joints]
+    channel_start = [0, *np.cumsum(counts)[:-1].tolist()]
+    n_channels = sum(counts)
     frames_text = _header_value(path, lines, motion_at + 1, "Frames")
     time_text = _header_value(path, lines, motion_at + 2, "Frame Time")
     if not frames_text.isdigit():
