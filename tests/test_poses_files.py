@@ -1,5 +1,6 @@
 """Poses artifact round trip; BVH re-read by the studio's parser and by pybvh; TRC round trip."""
 
+import dataclasses
 import json
 
 import numpy as np
@@ -9,6 +10,7 @@ import rerun as rr
 from scipy.spatial.transform import Rotation
 
 from kinehull.artifacts import Poses
+from kinehull.artifacts.codec import decode, encode
 from kinehull.io.mocap_files import WORLD_TO_YUP, bvh_channels, bvh_node_order, read_trc, write_bvh, write_trc
 from kinehull_plugins.studio.body import ArticulatedHuman
 from kinehull_plugins.studio.bvh import parse_bvh
@@ -38,6 +40,23 @@ def test_records_round_trip_and_json(poses, tmp_path):
     assert d["frames"] == list(poses.frame_names)
     np.testing.assert_allclose(np.array(d["joints"]["left_knee"]), poses.joint_positions[:, 5], atol=0)
     assert list(d["dof"]) == poses.tree.dof_names() and len(d["dof"]["left_elbow.flex"]) == 5
+
+
+def test_recoveries_round_trip_and_old_files_load(poses):
+    rec = dataclasses.replace(poses, recoveries=((1, "right_hip"), (3, "left_shoulder")))
+    meta, arrays = decode(encode(*next(rec.to_records())))
+    back = Poses.from_records([(meta, arrays)])
+    assert back.recoveries == ((1, "right_hip"), (3, "left_shoulder")) and back.same_as(rec)
+    assert rec.to_json()["recoveries"] == [
+        {"frame": "000001", "limb": "right_hip"},
+        {"frame": "000003", "limb": "left_shoulder"},
+    ]
+    del meta["recoveries"]  # a file written before the field existed
+    assert Poses.from_records([(meta, arrays)]).recoveries == ()
+    with pytest.raises(ValueError, match="recovery"):
+        dataclasses.replace(poses, recoveries=((5, "right_hip"),))
+    with pytest.raises(ValueError, match="recovery"):
+        dataclasses.replace(poses, recoveries=((0, "tail"),))
 
 
 def test_check_names_a_limb_whose_error_jumps(poses):

@@ -24,7 +24,8 @@ class Poses(Artifact):
     rotation vector or a hinge angle, radians); limb_names (L,) and limb_error (F, L): RMS fit error
     of each limb's model points (colour units, NaN where not fitted); fps: frames per second, or
     None; ends (P, 3): each leaf part's distal tip in its part frame (NaN rows for the others), for
-    drawing and the BVH End Sites; method: how the poses were found.
+    drawing and the BVH End Sites; method: how the poses were found; recoveries: (frame index, limb
+    name) of each lost limb the tracker re-acquired, in frame order.
 
     Derived: ``part_poses`` (F, P, 4, 4) part-to-world, ``joint_positions`` (F, J, 3) world.
     """
@@ -38,6 +39,7 @@ class Poses(Artifact):
     fps: float | None
     ends: np.ndarray
     method: str = ""
+    recoveries: tuple[tuple[int, str], ...] = ()
 
     def __post_init__(self) -> None:
         F, L, P = len(self.frame_names), len(self.limb_names), len(self.tree.part_names)
@@ -58,6 +60,11 @@ class Poses(Artifact):
         object.__setattr__(self, "frame_names", tuple(self.frame_names))
         object.__setattr__(self, "limb_names", tuple(self.limb_names))
         object.__setattr__(self, "fps", None if self.fps is None else float(self.fps))
+        recoveries = tuple((int(k), str(limb)) for k, limb in self.recoveries)
+        for k, limb in recoveries:
+            if not 0 <= k < F or limb not in self.limb_names:
+                raise ValueError(f"recovery ({k}, {limb!r}) names no frame (0..{F - 1}) or limb {self.limb_names}")
+        object.__setattr__(self, "recoveries", recoveries)
 
     def __len__(self) -> int:
         return len(self.frame_names)
@@ -86,6 +93,7 @@ class Poses(Artifact):
             "limb_names": list(self.limb_names),
             "fps": self.fps,
             "method": self.method,
+            "recoveries": [[k, limb] for k, limb in self.recoveries],
         }
         yield meta, {"params": self.params, "limb_error": self.limb_error, "ends": self.ends}
 
@@ -101,6 +109,7 @@ class Poses(Artifact):
             m["fps"],
             a["ends"].copy(),
             m["method"],
+            tuple((k, limb) for k, limb in m.get("recoveries", ())),  # files before recoveries: none
         )
 
     def to_json(self) -> dict:
@@ -116,6 +125,7 @@ class Poses(Artifact):
             "joints": {name: J[:, j].tolist() for j, name in enumerate(self.tree.joint_names)},
             "dof": {name: dof[k].tolist() for k, name in enumerate(self.tree.dof_names())},
             "limb_error": {name: self.limb_error[:, i].tolist() for i, name in enumerate(self.limb_names)},
+            "recoveries": [{"frame": self.frame_names[k], "limb": limb} for k, limb in self.recoveries],
         }
 
     # --- reporting ---------------------------------------------------------------------------------
@@ -126,7 +136,8 @@ class Poses(Artifact):
             i = int(np.nanargmax(err))
             worst = f", worst limb {self.limb_names[i]} (mean error {err[i]:.1f})"
         fps = f" at {self.fps:g} fps" if self.fps else ""
-        return f"{len(self)} frames of {self.tree.n_dof} DOF{fps} ({self.method or 'poses'}){worst}"
+        rec = f", {len(self.recoveries)} recovered limb(s)" if self.recoveries else ""
+        return f"{len(self)} frames of {self.tree.n_dof} DOF{fps} ({self.method or 'poses'}){worst}{rec}"
 
     def check(self) -> list[str]:
         out = []
