@@ -16,6 +16,7 @@ from kinehull_plugins.aligner.lm import LMSettings
 
 from .model import TrackModel
 from .problem import FitOptions, Limits
+from .recovery import RecoveryOptions
 from .solve import SolveOptions
 from .track import TrackOptions, auto_start, track
 from .visibility import DEFAULT_FACING_DEG
@@ -46,6 +47,10 @@ class TrackerParams(Params):
     max_iters: int = Field(20, ge=1, description="LM iterations per solve")
     max_points_per_part: int = Field(0, ge=0, description="evenly spread model points per part (0: all)")
     fps: float = Field(30.0, gt=0, description="the capture's frame rate (exports' frame time)")
+    recovery: bool = Field(True, description="detect lost limbs (fit error jumps) and re-acquire them, with a warning")
+    recovery_error_jump: float = Field(
+        RecoveryOptions.error_jump, gt=1, description="a limb is suspect above this multiple of its recent median error"
+    )
 
 
 class _Frames(Sequence):
@@ -79,7 +84,8 @@ class HierarchicalTracker(Stage):
     def run(self, ctx: Context, model: BodyModel, sequence: MultiViewSequence) -> dict:
         p: TrackerParams = self.params  # type: ignore[assignment]
         tm = _subsampled(TrackModel.of(model), p.max_points_per_part)
-        options = TrackOptions(self.method, p.prediction_gain, self._solve_options(tm, p))
+        recovery = RecoveryOptions(error_jump=p.recovery_error_jump, enabled=p.recovery)
+        options = TrackOptions(self.method, p.prediction_gain, self._solve_options(tm, p), recovery)
         frames = _Frames(sequence)
         if p.initial_pose is not None:
             if len(p.initial_pose) != tm.tree.n_dof:
@@ -95,6 +101,8 @@ class HierarchicalTracker(Stage):
             except ValueError as exc:
                 raise StageError(str(exc)) from None
         result = track(tm, frames, start, options, progress=lambda done, total: ctx.progress("tracking", done, total))
+        for message in result.messages:
+            ctx.warn(message)
         poses = Poses(
             tm.tree,
             tuple(sequence.frame_names),
@@ -104,6 +112,7 @@ class HierarchicalTracker(Stage):
             p.fps,
             tm.tips(),
             self.method,
+            tuple(result.recoveries),
         )
         return {"poses": poses}
 

@@ -12,9 +12,10 @@ from threadpoolctl import threadpool_limits
 
 from kinehull_plugins.aligner.frames import FrameImages
 
-from .groups import limbs, whole
+from .groups import Group, limbs, whole
 from .model import TrackModel
 from .prediction import predict
+from .recovery import RecoveryOptions, is_suspect, recover_limb
 from .solve import DEFAULT_SOLVE, SolveOptions, fit_frame, group_errors
 
 METHODS = ("hierarchical", "all-at-once")
@@ -26,11 +27,12 @@ HINGE_HYPOTHESES_DEG = (0.0, 60.0, 120.0)
 class TrackOptions:
     """method: ``hierarchical`` (torso, then each limb: the paper's) or ``all-at-once`` (one fit of
     every DOF). prediction_gain: constant-velocity gain of the initial guess (``prediction.predict``).
-    solve: per-frame fit settings."""
+    solve: per-frame fit settings. recovery: lost-limb detection and re-acquisition."""
 
     method: str = "hierarchical"
     prediction_gain: float = 1.0
     solve: SolveOptions = field(default_factory=SolveOptions)
+    recovery: RecoveryOptions = field(default_factory=RecoveryOptions)
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
@@ -40,13 +42,17 @@ class TrackOptions:
 @dataclass
 class TrackResult:
     """poses (F, n_dof); limb_names (L,); limb_error (F, L) RMS error (colour units) of each limb's
-    points at the fitted pose; seconds (F,) wall time of each frame's fit; n_evals (F,)."""
+    points at the fitted pose; seconds (F,) wall time of each frame's fit; n_evals (F,);
+    recoveries: (frame index, limb name) of each limb re-acquired; messages: one line per
+    recovery, naming the frame and the limb."""
 
     poses: np.ndarray
     limb_names: tuple[str, ...]
     limb_error: np.ndarray
     seconds: np.ndarray
     n_evals: np.ndarray
+    recoveries: list[tuple[int, str]] = field(default_factory=list)
+    messages: list[str] = field(default_factory=list)
 
 
 def track(
@@ -57,13 +63,17 @@ def track(
     progress: Callable[[int, int], None] | None = None,
 ) -> TrackResult:
     """Fit the model to every frame; frame 0 starts from ``initial_pose`` (n_dof,), each later frame
-    from the prediction of the poses fitted before it."""
+    from the prediction of the poses fitted before it. A limb whose error jumps against its recent
+    history (``recovery.is_suspect``) is re-acquired (``recovery.recover_limb``) before the next
+    frame is predicted from it."""
     limb_groups = limbs(model.tree)
     groups = limb_groups if options.method == "hierarchical" else [whole(model.tree)]
     F, n = len(frames), model.tree.n_dof
     poses = np.empty((F, n))
     errors = np.empty((F, len(limb_groups)))
     seconds, evals = np.zeros(F), np.zeros(F, dtype=np.intp)
+    history: list[list[float]] = [[] for _ in limb_groups]
+    result = TrackResult(poses, tuple(g.name for g in limb_groups), errors, seconds, evals)
     # One BLAS thread, as in the aligner: the products are small and a threaded BLAS spins between them.
     with threadpool_limits(limits=1, user_api="blas"):
         for k, frame in enumerate(frames):
@@ -76,10 +86,41 @@ def track(
             fit = fit_frame(model, frame, guess, groups, options.solve)
             poses[k] = fit.pose
             errors[k] = group_errors(model, frame, fit.pose, limb_groups, options.solve.fit)
+            if options.recovery.enabled:
+                _recover(model, frame, k, result, limb_groups, history, options)
             seconds[k], evals[k] = time.perf_counter() - t0, fit.n_evals
             if progress is not None:
                 progress(k + 1, F)
-    return TrackResult(poses, tuple(g.name for g in limb_groups), errors, seconds, evals)
+    return result
+
+
+def _recover(
+    model: TrackModel,
+    frame: FrameImages,
+    k: int,
+    result: TrackResult,
+    limb_groups: list[Group],
+    history: list[list[float]],
+    options: TrackOptions,
+) -> None:
+    """Check frame k's limbs (not the root: its group is the whole body's anchor) and re-acquire
+    the suspect ones in place; every error kept enters its limb's history."""
+    rec = options.recovery
+    for g, group in enumerate(limb_groups):
+        err = float(result.limb_error[k, g])
+        if g > 0 and is_suspect(err, history[g][-rec.history :], rec.error_jump):
+            previous = result.poses[k - 1] if k > 0 else None
+            fix = recover_limb(model, frame, result.poses[k], previous, group, options.solve, rec)
+            if fix.recovered:
+                result.recoveries.append((k, group.name))
+                result.messages.append(
+                    f"frame {frame.label or k}: limb {group.name!r} lost (fit error {err:.1f}, "
+                    f"recent median {np.median(history[g][-rec.history :]):.1f}); re-acquired from the "
+                    f"{fix.source} hypothesis (error {fix.error:.1f})"
+                )
+            result.poses[k], err = fix.pose, fix.error
+            result.limb_error[k, g] = err
+        history[g].append(err)
 
 
 def silhouette_centre(frame: FrameImages) -> np.ndarray:

@@ -1,0 +1,246 @@
+"""Lost limbs: detecting one (its fit error jumps) and re-acquiring it (issue 10, item 5).
+
+A limb fitted into a local minimum often lies on top of another part, inside the silhouettes,
+where the colour and silhouette terms barely see it; what does see it is the silhouette it leaves
+unexplained. So hypotheses are scored by how well the whole model's projected points cover the
+observed silhouettes (``Coverage``, on a coarse pyramid level, pixel XOR), and the colour error
+decides only between hypotheses that explain the silhouettes equally well (``choose``).
+
+The hypotheses for a limb (``limb_hypotheses``): its segment pointed in each of a set of
+directions, twisted about itself, with every hinge below it at each of a few angles; the best
+few, refined by LM, compete with the tracked fit and with a fit started from the previous frame's
+limb (zero velocity).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from kinehull_plugins.aligner.frames import FrameImages
+
+from .groups import Group
+from .model import TrackModel
+from .solve import SolveOptions, fit_frame, group_errors
+
+
+@dataclass(frozen=True)
+class RecoveryOptions:
+    """error_jump: a limb is suspect when its fit error exceeds this multiple of the median of its
+    last ``history`` accepted errors. search_width: coverage is scored on the pyramid level whose
+    width is nearest this (pixels; coarse, so that the model's points fill a part's footprint).
+    directions, twists, hinge_deg: the search grid (``limb_hypotheses``). refine: the best search
+    hypotheses refined by LM. points_per_part: points per part the search projects.
+    coverage_tol: hypotheses whose silhouette mismatch is within this share of the silhouettes'
+    pixels of the best one's count as equal, and the lowest fit error among them wins.
+    min_move: a chosen hypothesis is a recovery (reported) when some joint or tip of the limb moved
+    this far (metres) from the tracked fit. enabled: False turns detection and recovery off."""
+
+    error_jump: float = 1.4
+    history: int = 10
+    search_width: int = 80
+    directions: int = 48
+    twists: int = 4
+    hinge_deg: tuple[float, ...] = (-135.0, -90.0, -45.0, 0.0, 45.0, 90.0, 135.0)
+    refine: int = 3
+    points_per_part: int = 60
+    coverage_tol: float = 0.01
+    min_move: float = 0.05
+    enabled: bool = True
+
+
+def coverage_level(frame: FrameImages, width: int) -> FrameImages:
+    """The pyramid level of ``frame`` whose width is nearest ``width`` (never finer than needed)."""
+    W = frame.size[0]
+    levels = 1 + max(0, int(round(np.log2(max(W / width, 1.0)))))
+    return frame.pyramid(levels)[-1]
+
+
+class Coverage:
+    """The silhouettes of one (coarse) frame against the model's projected points.
+
+    ``mismatch(X)`` counts, per hypothesis, the pixels where "some model point projects here"
+    differs from "inside the silhouette", over all cameras; points of the parts outside the limb
+    being searched are splatted once (``base``)."""
+
+    def __init__(self, frame: FrameImages, base_points: np.ndarray):
+        """frame: the coarse level; base_points (M, 3) world points of the parts held fixed."""
+        self.frame = frame
+        self.base = self.splat(base_points[None])[0]
+        self.total = int(frame.masks.sum())
+
+    def splat(self, X: np.ndarray) -> np.ndarray:
+        """X (H, N, 3) world points of H hypotheses -> (H, C, h, w) bool, the pixels they hit."""
+        H, N = X.shape[:2]
+        C = len(self.frame.cameras)
+        W, Hh = self.frame.size
+        uv = np.round(self.frame.rig.project(X.reshape(-1, 3)).uv)  # (H*N*C, 2), (point, camera) order
+        ok = np.isfinite(uv).all(axis=1)
+        u, v = np.where(ok, uv[:, 0], -1).astype(np.intp), np.where(ok, uv[:, 1], -1).astype(np.intp)
+        ok &= (u >= 0) & (v >= 0) & (u < W) & (v < Hh)
+        hyp, cam = np.repeat(np.arange(H), N * C), np.tile(np.arange(C), H * N)
+        out = np.zeros((H, C, Hh, W), dtype=bool)
+        out[hyp[ok], cam[ok], v[ok], u[ok]] = True
+        return out
+
+    def mismatch(self, X: np.ndarray, chunk: int = 128) -> np.ndarray:
+        """X (H, N, 3) -> (H,) pixels of disagreement with the silhouettes (the base included)."""
+        out = np.empty(len(X), dtype=np.int64)
+        for s in range(0, len(X), chunk):  # bounds the (chunk, C, h, w) splat's memory
+            hit = self.splat(X[s : s + chunk]) | self.base
+            out[s : s + chunk] = (hit != self.frame.masks).sum(axis=(1, 2, 3))
+        return out
+
+
+def segment_axes(model: TrackModel) -> np.ndarray:
+    """(J, 3) unit direction of each joint's child segment in the child's frame: towards the
+    child's own child joint, or for a leaf towards its points' centroid."""
+    tree = model.tree
+    out = np.empty((len(tree.joint_names), 3))
+    for j, child in enumerate(tree.children):
+        below = [k for k, p in enumerate(tree.parents) if p == child]
+        a = tree.offsets[below[0]] if below else model.points[child].mean(axis=0)
+        out[j] = a / max(float(np.linalg.norm(a)), 1e-12)
+    return out
+
+
+def fibonacci_sphere(n: int) -> np.ndarray:
+    """(n, 3) near-uniform unit directions (deterministic)."""
+    k = np.arange(n) + 0.5
+    z = 1 - 2 * k / n
+    phi = np.pi * (1 + 5**0.5) * k
+    r = np.sqrt(1 - z**2)
+    return np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=1)
+
+
+def pointing(axis: np.ndarray, directions: np.ndarray, twists: np.ndarray) -> np.ndarray:
+    """Rotation vectors (D * T, 3) turning ``axis`` (3,) onto each direction (D, 3) by the least
+    rotation, after a twist about the axis itself by each of ``twists`` (T,) radians."""
+    cross = np.cross(axis, directions)
+    s, c = np.linalg.norm(cross, axis=1), directions @ axis
+    ang = np.arctan2(s, c)
+    perp = np.cross(axis, [1.0, 0, 0] if abs(axis[0]) < 0.9 else [0, 1.0, 0])
+    rot_axis = np.where(s[:, None] > 1e-9, cross / np.maximum(s, 1e-12)[:, None], perp / np.linalg.norm(perp))
+    swing = Rotation.from_rotvec(np.repeat(rot_axis * ang[:, None], len(twists), axis=0))
+    twist = Rotation.from_rotvec(np.tile(axis[None] * twists[:, None], (len(directions), 1)))
+    return (swing * twist).as_rotvec()
+
+
+def limb_hypotheses(model: TrackModel, group: Group, pose: np.ndarray, options: RecoveryOptions) -> np.ndarray:
+    """(H, n_dof) copies of ``pose`` with the limb's DOF set over the search grid: each ball joint
+    of the group pointing its segment along ``directions`` sphere directions with ``twists``
+    twists, each hinge at each of ``hinge_deg`` (all combinations)."""
+    tree = model.tree
+    slices = list(tree.dof_slices().values())[2:]
+    axes = segment_axes(model)
+    dirs = fibonacci_sphere(options.directions)
+    twists = 2 * np.pi * np.arange(options.twists) / options.twists
+    hinges = np.radians(options.hinge_deg)
+    out = pose[None].copy()
+    for j in range(len(tree.joint_names)):
+        sl = slices[j]
+        if sl.start not in group.dofs:
+            continue
+        values = hinges[:, None] if tree.is_hinge[j] else pointing(axes[j], dirs, twists)
+        out = np.repeat(out, len(values), axis=0)
+        out[:, sl] = np.tile(values, (len(out) // len(values), 1))
+    return out
+
+
+def subsample(model: TrackModel, parts: np.ndarray, n: int) -> np.ndarray:
+    """Indices of up to ``n`` evenly spread model points on each of ``parts``."""
+    out = []
+    for p in parts:
+        idx = np.flatnonzero(model.part == p)
+        out.append(idx[np.linspace(0, len(idx) - 1, min(n, len(idx))).round().astype(int)])
+    return np.concatenate(out)
+
+
+def place(model: TrackModel, poses: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """(H, N, 3) world positions of the model points ``points`` at each of poses (H, n_dof)."""
+    T = model.tree.forward(np.atleast_2d(poses))[:, model.part[points]]
+    return np.einsum("hnij,nj->hni", T[..., :3, :3], model.local[points]) + T[..., :3, 3]
+
+
+def limb_landmarks(model: TrackModel, group: Group, poses: np.ndarray) -> np.ndarray:
+    """(H, K, 3) the limb's joint centres and its parts' farthest points (tips), per pose."""
+    T = model.tree.forward(np.atleast_2d(poses))[:, group.parts]
+    far = np.stack([model.points[p][np.argmax(np.linalg.norm(model.points[p], axis=1))] for p in group.parts])
+    tips = np.einsum("hpij,pj->hpi", T[..., :3, :3], far) + T[..., :3, 3]
+    return np.concatenate([T[..., :3, 3], tips], axis=1)
+
+
+def distinct_best(scores: np.ndarray, landmarks: np.ndarray, k: int, spacing: float) -> list[int]:
+    """Up to k indices of the lowest scores whose landmarks (H, K, 3) all differ from those of the
+    ones already taken by more than ``spacing`` (metres, the largest landmark distance)."""
+    taken: list[int] = []
+    for i in np.argsort(scores, kind="stable"):
+        if all(np.linalg.norm(landmarks[i] - landmarks[t], axis=-1).max() > spacing for t in taken):
+            taken.append(int(i))
+            if len(taken) == k:
+                break
+    return taken
+
+
+def choose(mismatch: np.ndarray, error: np.ndarray, tol: float) -> int:
+    """The candidate to keep: among those within ``tol`` pixels of the least silhouette mismatch,
+    the one with the least fit error."""
+    near = np.flatnonzero(mismatch <= mismatch.min() + tol)
+    return int(near[np.argmin(error[near])])
+
+
+def is_suspect(error: float, history: list[float], jump: float) -> bool:
+    """A limb's error ``error`` against its recent accepted errors: more than ``jump`` times their
+    median (no verdict before 3 of them)."""
+    return len(history) >= 3 and error > jump * float(np.median(history))
+
+
+@dataclass(frozen=True)
+class LimbFix:
+    """The outcome of one recovery attempt: pose (n_dof,) with the limb's DOF chosen; error: the
+    limb's fit error there; recovered: the limb moved (``RecoveryOptions.min_move``) from the
+    tracked fit; source: which hypothesis won (``tracked``, ``previous`` or ``search``)."""
+
+    pose: np.ndarray
+    error: float
+    recovered: bool
+    source: str
+
+
+def recover_limb(
+    model: TrackModel,
+    frame: FrameImages,
+    tracked: np.ndarray,
+    previous: np.ndarray | None,
+    group: Group,
+    solve: SolveOptions,
+    options: RecoveryOptions = RecoveryOptions(),
+) -> LimbFix:
+    """Re-acquire ``group`` in ``frame``: the tracked pose (n_dof,) against an LM fit from the
+    previous frame's limb (``previous``, or None) and from the ``refine`` best search hypotheses,
+    kept by ``choose``."""
+    coarse = coverage_level(frame, options.search_width)
+    others = np.setdiff1d(np.arange(len(model.tree.part_names)), group.parts)
+    limb_pts = subsample(model, group.parts, options.points_per_part)
+    coverage = Coverage(coarse, place(model, tracked, subsample(model, others, options.points_per_part))[0])
+    grid = limb_hypotheses(model, group, tracked, options)
+    scores = coverage.mismatch(place(model, grid, limb_pts))
+    best = distinct_best(scores, limb_landmarks(model, group, grid), options.refine, 2 * options.min_move)
+    starts = [("previous", _with_limb(tracked, previous, group))] if previous is not None else []
+    starts += [("search", grid[i]) for i in best]
+    candidates = [("tracked", tracked)] + [(s, fit_frame(model, frame, p, [group], solve).pose) for s, p in starts]
+    poses = np.stack([p for _, p in candidates])
+    mism = coverage.mismatch(place(model, poses, limb_pts))
+    err = np.array([group_errors(model, frame, p, [group], solve.fit)[0] for p in poses])
+    i = choose(mism, err, options.coverage_tol * coverage.total)
+    marks = limb_landmarks(model, group, poses[[0, i]])
+    moved = float(np.linalg.norm(marks[1] - marks[0], axis=-1).max())
+    return LimbFix(poses[i], float(err[i]), moved > options.min_move, candidates[i][0])
+
+
+def _with_limb(pose: np.ndarray, source: np.ndarray, group: Group) -> np.ndarray:
+    out = pose.copy()
+    out[group.dofs] = source[group.dofs]
+    return out
