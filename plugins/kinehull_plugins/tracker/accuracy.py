@@ -70,3 +70,27 @@ def pose_accuracy(tree: KinematicTree, est: np.ndarray, true_tree: KinematicTree
     root = rotation_angle_deg(np.swapaxes(R0, -1, -2) @ T0)
     root_mm = 1000 * np.linalg.norm(est[:, 3:6] - true[:, 3:6], axis=-1)
     return PoseAccuracy(tree.joint_names, pos, ang, root, root_mm, tree.is_hinge)
+
+
+def limb_offsets_m(
+    tree: KinematicTree, est: np.ndarray, true_tree: KinematicTree, true: np.ndarray, ends: np.ndarray
+) -> tuple[tuple[str, ...], np.ndarray]:
+    """How far each limb is off: the joints on the root (the limbs, as ``groups.limbs`` names them)
+    and (F, L) metres, the largest distance over the limb's joint centres and its leaf parts' tips
+    (``ends`` (P, 3) in the part frames, ``Poses.ends``) between est and true (F, n_dof).
+
+    The tips matter: a knee folded back leaves the knee's centre where it was but moves the foot."""
+    est, true = np.atleast_2d(est), np.atleast_2d(true)
+    Ta, Tb = tree.forward(est), true_tree.forward(true)
+    leaves = [p for p in range(len(tree.part_names)) if np.isfinite(ends[p]).all()]
+    La, Lb = Ta[:, leaves], Tb[:, leaves]
+    tip_a = np.einsum("fpij,pj->fpi", La[..., :3, :3], ends[leaves]) + La[..., :3, 3]
+    tip_b = np.einsum("fpij,pj->fpi", Lb[..., :3, :3], ends[leaves]) + Lb[..., :3, 3]
+    gap = {p: np.linalg.norm(Ta[:, p, :3, 3] - Tb[:, p, :3, 3], axis=-1) for p in range(1, len(tree.part_names))}
+    gap |= {p: np.maximum(gap[p], np.linalg.norm(tip_a[:, i] - tip_b[:, i], axis=-1)) for i, p in enumerate(leaves)}
+    names, cols = [], []
+    for j, name in enumerate(tree.joint_names):
+        if tree.parents[j] == 0:
+            names.append(name)
+            cols.append(np.max([gap[p] for p in tree.subtree(name)], axis=0))
+    return tuple(names), np.stack(cols, axis=1)

@@ -34,7 +34,8 @@ class RecoveryOptions:
     directions, twists, hinge_deg: the search grid (``limb_hypotheses``). refine: the best search
     hypotheses refined by LM. points_per_part: points per part the search projects.
     coverage_tol: hypotheses whose silhouette mismatch is within this share of the silhouettes'
-    pixels of the best one's count as equal, and the lowest fit error among them wins.
+    pixels of the best one's count as equal, and the lowest fit error among them wins;
+    error_slack: no hypothesis with a fit error above ``1 + error_slack`` times the tracked one's.
     min_move: a chosen hypothesis is a recovery (reported) when some joint or tip of the limb moved
     this far (metres) from the tracked fit. enabled: False turns detection and recovery off."""
 
@@ -45,8 +46,9 @@ class RecoveryOptions:
     twists: int = 4
     hinge_deg: tuple[float, ...] = (-135.0, -90.0, -45.0, 0.0, 45.0, 90.0, 135.0)
     refine: int = 3
-    points_per_part: int = 60
+    points_per_part: int = 80
     coverage_tol: float = 0.01
+    error_slack: float = 0.25
     min_move: float = 0.05
     enabled: bool = True
 
@@ -61,14 +63,17 @@ def coverage_level(frame: FrameImages, width: int) -> FrameImages:
 class Coverage:
     """The silhouettes of one (coarse) frame against the model's projected points.
 
-    ``mismatch(X)`` counts, per hypothesis, the pixels where "some model point projects here"
-    differs from "inside the silhouette", over all cameras; points of the parts outside the limb
-    being searched are splatted once (``base``)."""
+    ``mismatch(X)`` counts, per hypothesis and over all cameras, the silhouette pixels no model
+    point projects next to (3x3: sparse points leave holes in a part's footprint, and the holes
+    would otherwise outweigh the pose) and the pixels model points hit more than a pixel outside
+    the silhouette; points of the parts outside the limb being searched are splatted once
+    (``base``)."""
 
     def __init__(self, frame: FrameImages, base_points: np.ndarray):
         """frame: the coarse level; base_points (M, 3) world points of the parts held fixed."""
         self.frame = frame
         self.base = self.splat(base_points[None])[0]
+        self.near = grow(frame.masks)
         self.total = int(frame.masks.sum())
 
     def splat(self, X: np.ndarray) -> np.ndarray:
@@ -90,8 +95,20 @@ class Coverage:
         out = np.empty(len(X), dtype=np.int64)
         for s in range(0, len(X), chunk):  # bounds the (chunk, C, h, w) splat's memory
             hit = self.splat(X[s : s + chunk]) | self.base
-            out[s : s + chunk] = (hit != self.frame.masks).sum(axis=(1, 2, 3))
+            uncovered = self.frame.masks & ~grow(hit)
+            out[s : s + chunk] = (uncovered | (hit & ~self.near)).sum(axis=(1, 2, 3))
         return out
+
+
+def grow(mask: np.ndarray) -> np.ndarray:
+    """(..., h, w) bool -> the same grown by one pixel (3x3 dilation of the last two axes)."""
+    rows = mask.copy()
+    rows[..., 1:, :] |= mask[..., :-1, :]
+    rows[..., :-1, :] |= mask[..., 1:, :]
+    out = rows.copy()
+    out[..., :, 1:] |= rows[..., :, :-1]
+    out[..., :, :-1] |= rows[..., :, 1:]
+    return out
 
 
 def segment_axes(model: TrackModel) -> np.ndarray:
@@ -184,17 +201,21 @@ def distinct_best(scores: np.ndarray, landmarks: np.ndarray, k: int, spacing: fl
     return taken
 
 
-def choose(mismatch: np.ndarray, error: np.ndarray, tol: float) -> int:
-    """The candidate to keep: among those within ``tol`` pixels of the least silhouette mismatch,
-    the one with the least fit error."""
-    near = np.flatnonzero(mismatch <= mismatch.min() + tol)
+def choose(mismatch: np.ndarray, error: np.ndarray, tol: float, slack: float) -> int:
+    """The candidate to keep, candidate 0 being the tracked fit: of those whose fit error is at
+    most ``1 + slack`` times candidate 0's, the ones within ``tol`` pixels of their least
+    silhouette mismatch, and of these the one with the least fit error.
+
+    Why the slack: a limb can lower the mismatch by moving into the silhouette another lost limb
+    left unexplained, at a much higher colour error; a re-acquired limb fits its colours too."""
+    ok = np.flatnonzero(error <= (1 + slack) * error[0])
+    near = ok[mismatch[ok] <= mismatch[ok].min() + tol]
     return int(near[np.argmin(error[near])])
 
 
-def is_suspect(error: float, history: list[float], jump: float) -> bool:
-    """A limb's error ``error`` against its recent accepted errors: more than ``jump`` times their
-    median (no verdict before 3 of them)."""
-    return len(history) >= 3 and error > jump * float(np.median(history))
+def suspicion(error: float, history: list[float]) -> float:
+    """A limb's error ``error`` over the median of its recent errors (0 before 3 of them)."""
+    return error / float(np.median(history)) if len(history) >= 3 else 0.0
 
 
 @dataclass(frozen=True)
@@ -234,7 +255,7 @@ def recover_limb(
     poses = np.stack([p for _, p in candidates])
     mism = coverage.mismatch(place(model, poses, limb_pts))
     err = np.array([group_errors(model, frame, p, [group], solve.fit)[0] for p in poses])
-    i = choose(mism, err, options.coverage_tol * coverage.total)
+    i = choose(mism, err, options.coverage_tol * coverage.total, options.error_slack)
     marks = limb_landmarks(model, group, poses[[0, i]])
     moved = float(np.linalg.norm(marks[1] - marks[0], axis=-1).max())
     return LimbFix(poses[i], float(err[i]), moved > options.min_move, candidates[i][0])

@@ -7,7 +7,6 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 from threadpoolctl import threadpool_limits
 
 from kinehull_plugins.aligner.frames import FrameImages
@@ -15,8 +14,8 @@ from kinehull_plugins.aligner.frames import FrameImages
 from .groups import Group, limbs, whole
 from .model import TrackModel
 from .prediction import predict
-from .recovery import RecoveryOptions, is_suspect, recover_limb
-from .solve import DEFAULT_SOLVE, SolveOptions, fit_frame, group_errors
+from .recovery import RecoveryOptions, recover_limb, suspicion
+from .solve import SolveOptions, fit_frame, group_errors
 
 METHODS = ("hierarchical", "all-at-once")
 #: hinge angles (degrees from the reference) each limb of the automatic start is fitted from
@@ -64,7 +63,7 @@ def track(
 ) -> TrackResult:
     """Fit the model to every frame; frame 0 starts from ``initial_pose`` (n_dof,), each later frame
     from the prediction of the poses fitted before it. A limb whose error jumps against its recent
-    history (``recovery.is_suspect``) is re-acquired (``recovery.recover_limb``) before the next
+    history (``recovery.suspicion``) is re-acquired (``recovery.recover_limb``) before the next
     frame is predicted from it."""
     limb_groups = limbs(model.tree)
     groups = limb_groups if options.method == "hierarchical" else [whole(model.tree)]
@@ -83,6 +82,10 @@ def track(
                 if k == 0
                 else predict(poses[max(0, k - 2) : k], options.prediction_gain)
             )
+            for name in {limb for frame_k, limb in result.recoveries if frame_k == k - 1}:
+                # a limb re-acquired in the last frame has no velocity to trust: it jumped there
+                dofs = limb_groups[result.limb_names.index(name)].dofs
+                guess[dofs] = poses[k - 1, dofs]
             fit = fit_frame(model, frame, guess, groups, options.solve)
             poses[k] = fit.pose
             errors[k] = group_errors(model, frame, fit.pose, limb_groups, options.solve.fit)
@@ -104,81 +107,30 @@ def _recover(
     options: TrackOptions,
 ) -> None:
     """Check frame k's limbs (not the root: its group is the whole body's anchor) and re-acquire
-    the suspect ones in place; every error kept enters its limb's history."""
+    the suspect ones in place, the most suspect first: a lost limb raises its neighbours' errors
+    too (it hides their points), and they are judged again once it is back. Every error kept enters
+    its limb's history."""
     rec = options.recovery
-    for g, group in enumerate(limb_groups):
-        err = float(result.limb_error[k, g])
-        if g > 0 and is_suspect(err, history[g][-rec.history :], rec.error_jump):
-            previous = result.poses[k - 1] if k > 0 else None
-            fix = recover_limb(model, frame, result.poses[k], previous, group, options.solve, rec)
-            if fix.recovered:
-                result.recoveries.append((k, group.name))
-                result.messages.append(
-                    f"frame {frame.label or k}: limb {group.name!r} lost (fit error {err:.1f}, "
-                    f"recent median {np.median(history[g][-rec.history :]):.1f}); re-acquired from the "
-                    f"{fix.source} hypothesis (error {fix.error:.1f})"
-                )
-            result.poses[k], err = fix.pose, fix.error
-            result.limb_error[k, g] = err
-        history[g].append(err)
-
-
-def silhouette_centre(frame: FrameImages) -> np.ndarray:
-    """(3,) the point nearest (least squares) to every camera's ray through its silhouette's centroid."""
-    A, b = np.zeros((3, 3)), np.zeros(3)
-    for cam, mask in zip(frame.cameras, frame.masks):
-        ys, xs = np.nonzero(mask)
-        if len(xs) == 0:
-            continue
-        d = cam.R.T @ np.linalg.solve(cam.K, [xs.mean(), ys.mean(), 1.0])
-        d /= np.linalg.norm(d)
-        P = np.eye(3) - np.outer(d, d)
-        A += P
-        b += P @ cam.center
-    if np.linalg.matrix_rank(A) < 3:
-        raise ValueError(f"frame {frame.label!r}: the subject is seen by fewer than two cameras")
-    return np.linalg.solve(A, b)
-
-
-def auto_start(
-    model: TrackModel,
-    frame: FrameImages,
-    headings: int = 12,
-    options: SolveOptions = DEFAULT_SOLVE,
-    hinge_deg: tuple[float, ...] = HINGE_HYPOTHESES_DEG,
-) -> np.ndarray:
-    """The first frame's pose when the subject stands roughly in the model's reference pose,
-    anywhere, facing any direction.
-
-    The model's centroid is put on ``silhouette_centre``, turned about world z to each of
-    ``headings`` directions; the torso of each is fitted (6 DOF) and the heading with the least
-    error wins. Then each limb is fitted from its reference rotation with its hinges set to each of
-    ``hinge_deg`` in turn, keeping the least-error fit: a bent elbow or knee is a local minimum
-    away from a straight start. Returns (n_dof,)."""
-    ref = model.reference_pose
-    groups = limbs(model.tree)
-    torso = groups[0]
-    centroid = model.world(ref).mean(axis=0)
-    target = silhouette_centre(frame)
-    best, best_cost = ref, np.inf
-    hinge_dofs = {s.start for name, s in model.tree.dof_slices().items() if name in model.tree.hinge_names}
-    with threadpool_limits(limits=1, user_api="blas"):
-        for h in range(headings):
-            turn = Rotation.from_rotvec([0.0, 0.0, 2 * np.pi * h / headings])
-            pose = ref.copy()
-            pose[:3] = (turn * Rotation.from_rotvec(ref[:3])).as_rotvec()
-            pose[3:6] = target + turn.apply(ref[3:6] - centroid)
-            pose = fit_frame(model, frame, pose, [torso], options).pose
-            cost = group_errors(model, frame, pose, [torso], options.fit)[0]
-            if cost < best_cost:
-                best, best_cost = pose, cost
-        for group in groups[1:]:
-            hinges = [k for k in group.dofs if k in hinge_dofs]
-            tries = []
-            for deg in hinge_deg if hinges else (0.0,):
-                start = best.copy()
-                start[hinges] = ref[hinges] + np.radians(deg)
-                fitted = fit_frame(model, frame, start, [group], options).pose
-                tries.append((group_errors(model, frame, fitted, [group], options.fit)[0], fitted))
-            best = min(tries, key=lambda t: t[0])[1]
-    return best
+    recent = [h[-rec.history :] for h in history]
+    tried: set[int] = set()
+    while True:
+        ratio = [
+            suspicion(float(result.limb_error[k, g]), recent[g]) if g and g not in tried else 0.0
+            for g in range(len(limb_groups))
+        ]
+        g = int(np.argmax(ratio))
+        if ratio[g] <= rec.error_jump:
+            break
+        tried.add(g)
+        group, err = limb_groups[g], float(result.limb_error[k, g])
+        fix = recover_limb(model, frame, result.poses[k], result.poses[k - 1] if k else None, group, options.solve, rec)
+        if fix.recovered:
+            result.recoveries.append((k, group.name))
+            result.messages.append(
+                f"frame {frame.label or k}: limb {group.name!r} lost (fit error {err:.1f}, recent median "
+                f"{np.median(recent[g]):.1f}); re-acquired from the {fix.source} hypothesis (error {fix.error:.1f})"
+            )
+            result.poses[k] = fix.pose
+            result.limb_error[k] = group_errors(model, frame, fix.pose, limb_groups, options.solve.fit)
+    for g in range(len(limb_groups)):
+        history[g].append(float(result.limb_error[k, g]))

@@ -1,0 +1,66 @@
+"""Lost-limb recovery (issue 10, item 5): a kick the constant-velocity prediction cannot follow."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from kinehull_plugins.aligner.frames import FrameImages
+from kinehull_plugins.studio.capture import StudioCapture, StudioSpec
+from kinehull_plugins.studio.render import render_frame
+from kinehull_plugins.tracker.accuracy import limb_offsets_m
+from kinehull_plugins.tracker.model import studio_model
+from kinehull_plugins.tracker.recovery import choose, fibonacci_sphere, pointing, suspicion
+from kinehull_plugins.tracker.track import TrackOptions, track
+
+
+@pytest.fixture(scope="module")
+def kick():
+    """Five frames at 160x120: the subject stands (drifting 1 cm a frame), then at frame 3 its right
+    leg has kicked forward 70 degrees with the knee bent 50 (the foot moved about 60 cm in a frame)."""
+    cap = StudioCapture(StudioSpec(motion="turntable:0", frames=1, width=160, height=120))
+    subject = cap.subject
+    model = studio_model(subject, 200, light=cap.spec.light)
+    slices = subject.tree.dof_slices()
+    poses = np.repeat(subject.rest_pose()[None], 5, axis=0)
+    poses[:, 3] += 0.01 * np.arange(5)
+    poses[3:, slices["right_hip"]] = [np.radians(-70.0), 0.0, 0.0]  # about x: the thigh swings forward
+    poses[3:, slices["right_knee"]] = np.radians(50.0)
+    frames = []
+    for k, pose in enumerate(poses):
+        fr = render_frame(subject, pose, cap.true_cameras, light=cap.spec.light)
+        frames.append(FrameImages(tuple(cap.cameras), np.stack(fr.images), np.stack(fr.masks), f"{k:06d}"))
+    return model, frames, poses
+
+
+def test_a_lost_leg_is_re_acquired_in_the_frame_it_is_lost(kick):
+    model, frames, truth = kick
+    without = track(
+        model, frames, truth[0], TrackOptions(recovery=dataclasses.replace(TrackOptions().recovery, enabled=False))
+    )
+    names, off_without = limb_offsets_m(model.tree, without.poses, model.tree, truth, model.tips())
+    leg = names.index("right_hip")
+    assert (off_without[3:, leg] > 0.10).all(), off_without[:, leg].round(3)  # lost for good without recovery
+
+    res = track(model, frames, truth[0], TrackOptions())
+    _, off = limb_offsets_m(model.tree, res.poses, model.tree, truth, model.tips())
+    assert off.max() < 0.03, off.round(3)  # every limb within 3 cm in every frame
+    assert res.recoveries == [(3, "right_hip")]
+    (msg,) = res.messages
+    assert "000003" in msg and "right_hip" in msg
+
+
+def test_search_grid_and_choice():
+    axis = np.array([0.0, 0.0, -1.0])
+    dirs = fibonacci_sphere(20)
+    assert np.allclose(np.linalg.norm(dirs, axis=1), 1) and abs(dirs.mean(axis=0)).max() < 0.05
+    from scipy.spatial.transform import Rotation
+
+    rv = pointing(axis, np.vstack([dirs, -axis[None], axis[None]]), np.array([0.0, 1.0]))
+    turned = Rotation.from_rotvec(rv).apply(axis)
+    np.testing.assert_allclose(turned, np.repeat(np.vstack([dirs, -axis[None], axis[None]]), 2, axis=0), atol=1e-9)
+    # silhouettes first (within tol), then the fit error
+    assert choose(np.array([100, 104, 300]), np.array([9.0, 5.0, 1.0]), tol=10, slack=0.25) == 1
+    assert choose(np.array([100, 140, 300]), np.array([9.0, 5.0, 1.0]), tol=10, slack=0.25) == 0
+    assert choose(np.array([300, 100, 140]), np.array([5.0, 9.0, 6.0]), tol=10, slack=0.25) == 2  # not 1: its colours
+    assert suspicion(50.0, [10.0, 10.0]) == 0 and suspicion(15.0, [10.0, 10.0, 11.0]) == 1.5
