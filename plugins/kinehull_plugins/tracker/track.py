@@ -7,6 +7,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 from threadpoolctl import threadpool_limits
 
 from kinehull_plugins.aligner.frames import FrameImages
@@ -15,7 +16,7 @@ from .groups import Group, limbs, whole
 from .model import TrackModel
 from .prediction import predict
 from .recovery import RecoveryOptions, recover_limb, suspicion
-from .solve import SolveOptions, fit_frame, group_errors
+from .solve import DEFAULT_SOLVE, SolveOptions, fit_frame, group_errors
 
 METHODS = ("hierarchical", "all-at-once")
 #: hinge angles (degrees from the reference) each limb of the automatic start is fitted from
@@ -134,3 +135,64 @@ def _recover(
             result.limb_error[k] = group_errors(model, frame, fix.pose, limb_groups, options.solve.fit)
     for g in range(len(limb_groups)):
         history[g].append(float(result.limb_error[k, g]))
+
+
+def silhouette_centre(frame: FrameImages) -> np.ndarray:
+    """(3,) the point nearest (least squares) to every camera's ray through its silhouette's centroid."""
+    A, b = np.zeros((3, 3)), np.zeros(3)
+    for cam, mask in zip(frame.cameras, frame.masks):
+        ys, xs = np.nonzero(mask)
+        if len(xs) == 0:
+            continue
+        d = cam.R.T @ np.linalg.solve(cam.K, [xs.mean(), ys.mean(), 1.0])
+        d /= np.linalg.norm(d)
+        P = np.eye(3) - np.outer(d, d)
+        A += P
+        b += P @ cam.center
+    if np.linalg.matrix_rank(A) < 3:
+        raise ValueError(f"frame {frame.label!r}: the subject is seen by fewer than two cameras")
+    return np.linalg.solve(A, b)
+
+
+def auto_start(
+    model: TrackModel,
+    frame: FrameImages,
+    headings: int = 12,
+    options: SolveOptions = DEFAULT_SOLVE,
+    hinge_deg: tuple[float, ...] = HINGE_HYPOTHESES_DEG,
+) -> np.ndarray:
+    """The first frame's pose when the subject stands roughly in the model's reference pose,
+    anywhere, facing any direction.
+
+    The model's centroid is put on ``silhouette_centre``, turned about world z to each of
+    ``headings`` directions; the torso of each is fitted (6 DOF) and the heading with the least
+    error wins. Then each limb is fitted from its reference rotation with its hinges set to each of
+    ``hinge_deg`` in turn, keeping the least-error fit: a bent elbow or knee is a local minimum
+    away from a straight start. Returns (n_dof,)."""
+    ref = model.reference_pose
+    groups = limbs(model.tree)
+    torso = groups[0]
+    centroid = model.world(ref).mean(axis=0)
+    target = silhouette_centre(frame)
+    best, best_cost = ref, np.inf
+    hinge_dofs = {s.start for name, s in model.tree.dof_slices().items() if name in model.tree.hinge_names}
+    with threadpool_limits(limits=1, user_api="blas"):
+        for h in range(headings):
+            turn = Rotation.from_rotvec([0.0, 0.0, 2 * np.pi * h / headings])
+            pose = ref.copy()
+            pose[:3] = (turn * Rotation.from_rotvec(ref[:3])).as_rotvec()
+            pose[3:6] = target + turn.apply(ref[3:6] - centroid)
+            pose = fit_frame(model, frame, pose, [torso], options).pose
+            cost = group_errors(model, frame, pose, [torso], options.fit)[0]
+            if cost < best_cost:
+                best, best_cost = pose, cost
+        for group in groups[1:]:
+            hinges = [k for k in group.dofs if k in hinge_dofs]
+            tries = []
+            for deg in hinge_deg if hinges else (0.0,):
+                start = best.copy()
+                start[hinges] = ref[hinges] + np.radians(deg)
+                fitted = fit_frame(model, frame, start, [group], options).pose
+                tries.append((group_errors(model, frame, fitted, [group], options.fit)[0], fitted))
+            best = min(tries, key=lambda t: t[0])[1]
+    return best
