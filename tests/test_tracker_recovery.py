@@ -1,4 +1,5 @@
-"""Lost-limb recovery (issue 10, item 5): a kick the constant-velocity prediction cannot follow."""
+"""Lost-limb recovery (issue 10, item 5): a kick the constant-velocity prediction cannot follow; the
+automatic start choosing hinge hypotheses by silhouette coverage."""
 
 import dataclasses
 
@@ -8,10 +9,12 @@ import pytest
 from kinehull_plugins.aligner.frames import FrameImages
 from kinehull_plugins.studio.capture import StudioCapture, StudioSpec
 from kinehull_plugins.studio.render import render_frame
-from kinehull_plugins.tracker.accuracy import limb_offsets_m
+from kinehull_plugins.tracker.accuracy import limb_offsets_m, pose_accuracy
 from kinehull_plugins.tracker.model import studio_model
+from kinehull_plugins.tracker.problem import FitOptions
 from kinehull_plugins.tracker.recovery import choose, fibonacci_sphere, pointing, suspicion
-from kinehull_plugins.tracker.track import TrackOptions, track
+from kinehull_plugins.tracker.solve import SolveOptions
+from kinehull_plugins.tracker.track import TrackOptions, auto_start, track
 
 
 @pytest.fixture(scope="module")
@@ -64,3 +67,17 @@ def test_search_grid_and_choice():
     assert choose(np.array([100, 140, 300]), np.array([9.0, 5.0, 1.0]), tol=10, slack=0.25) == 0
     assert choose(np.array([300, 100, 140]), np.array([5.0, 9.0, 6.0]), tol=10, slack=0.25) == 2  # not 1: its colours
     assert suspicion(50.0, [10.0, 10.0]) == 0 and suspicion(15.0, [10.0, 10.0, 11.0]) == 1.5
+
+
+def test_auto_start_keeps_the_knees_straight_where_the_silhouettes_say_so():
+    """Silhouette term only (no colours): a limb folded back onto itself has a lower error than the
+    straight one (its points all fall inside), so the least error alone folds every elbow and knee
+    of a subject standing straight; coverage of the silhouettes keeps them straight."""
+    cap = StudioCapture(StudioSpec(motion="exercise:left_shoulder", frames=1, width=160, height=120))
+    frame = FrameImages(tuple(cap.cameras), *cap.render_frame(0)[:2], "000000")
+    model = studio_model(cap.subject, 200, light=cap.spec.light)
+    found = auto_start(model, frame, headings=4, options=SolveOptions(fit=FitOptions(use_color=False)))
+    acc = pose_accuracy(model.tree, found, cap.subject.tree, cap.poses[:1])
+    assert acc.angle_deg[0, acc.is_hinge].max() < 10, dict(zip(acc.joint_names, acc.angle_deg[0].round(1)))
+    _, off = limb_offsets_m(model.tree, found, cap.subject.tree, cap.poses[:1], model.tips())
+    assert off.max() < 0.05, off.round(3)

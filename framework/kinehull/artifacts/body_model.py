@@ -51,7 +51,9 @@ class BodyModel(Artifact):
     axes the world axes of the reference pose); colors (P,) of (N_p, 3) float32 in 0..255;
     reference_pose (n_dof,): the pose that puts the model where the reference capture's frame had
     it (root rotation 0, root translation the torso origin, joint rotations 0); frame_name: that
-    frame; joint_residuals_mm (J,): each joint's fit residual."""
+    frame; joint_residuals_mm (J,): each joint's fit residual; n_cameras: how many cameras the
+    reference capture had (0: not recorded, files written before it was), so that a tracker can
+    tell a capture with fewer."""
 
     type_name = "BodyModel"
     tree: KinematicTree
@@ -60,6 +62,7 @@ class BodyModel(Artifact):
     reference_pose: np.ndarray
     frame_name: str
     joint_residuals_mm: np.ndarray
+    n_cameras: int = 0
 
     def __post_init__(self) -> None:
         P, J = len(self.tree.part_names), len(self.tree.joint_names)
@@ -86,6 +89,9 @@ class BodyModel(Artifact):
         object.__setattr__(self, "reference_pose", pose)
         object.__setattr__(self, "joint_residuals_mm", res)
         object.__setattr__(self, "frame_name", str(self.frame_name))
+        if int(self.n_cameras) < 0:
+            raise ValueError(f"n_cameras must be >= 0 (0: not recorded), got {self.n_cameras}")
+        object.__setattr__(self, "n_cameras", int(self.n_cameras))
 
     @property
     def part_names(self) -> tuple[str, ...]:
@@ -112,6 +118,7 @@ class BodyModel(Artifact):
             "frame_name": self.frame_name,
             "joint_residuals_mm": self.joint_residuals_mm.tolist(),
             "part_points": self.counts().tolist(),
+            "n_cameras": self.n_cameras,
         }
 
     @classmethod
@@ -135,9 +142,9 @@ class BodyModel(Artifact):
                 f"points {points.shape} and colors {colors.shape}, but the header's parts hold {sum(counts)} points"
             )
         cuts = np.cumsum(counts)[:-1]
-        return cls(
-            tree, tuple(np.split(points, cuts)), tuple(np.split(colors, cuts)), np.asarray(pose), frame, np.asarray(res)
-        )
+        cameras = int(header.get("n_cameras", 0))  # absent from files written before it was recorded
+        parts = tuple(np.split(points, cuts)), tuple(np.split(colors, cuts))
+        return cls(tree, *parts, np.asarray(pose), frame, np.asarray(res), cameras)
 
     def to_records(self) -> Iterator[Record]:
         yield self.header(), {"points": np.concatenate(self.points), "colors": np.concatenate(self.colors)}

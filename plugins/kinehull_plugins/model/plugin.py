@@ -133,6 +133,7 @@ class FromExercises(Stage):
             pose,
             reference.frame_names[0],
             np.array([exercises[j].residual_mm for j in JOINT_NAMES]),
+            len(ref_sequence.rig.cameras),
         )
         seg = Segmentation.for_points(ref_points, [labels], PART_NAMES)
         return {"model": model, "joints": Joints(tuple(joints)), "segmentation": seg, "points": ref_points}

@@ -13,12 +13,14 @@ from kinehull.stage import Context, Params, Port, Stage, StageError
 from kinehull_plugins.aligner.error_model import DEFAULT_ALPHA, DEFAULT_TAU
 from kinehull_plugins.aligner.frames import FrameImages
 from kinehull_plugins.aligner.lm import LMSettings
+from kinehull_plugins.studio.body import BODY_SHAPE
 
+from .inputs import MIN_VIEWS, frame_gaps, frame_numbers, name_frames, skeleton_mismatch
 from .model import TrackModel
 from .problem import FitOptions, Limits
 from .recovery import RecoveryOptions
 from .solve import SolveOptions
-from .track import TrackOptions, auto_start, track
+from .track import TrackOptions, TrackResult, auto_start, track
 from .visibility import DEFAULT_FACING_DEG
 
 
@@ -47,6 +49,11 @@ class TrackerParams(Params):
     max_iters: int = Field(20, ge=1, description="LM iterations per solve")
     max_points_per_part: int = Field(0, ge=0, description="evenly spread model points per part (0: all)")
     fps: float = Field(30.0, gt=0, description="the capture's frame rate (exports' frame time)")
+    skeleton: Literal["human", "any"] = Field(
+        "human",
+        description="'human': the model must have the studio's 9-part, 22-DOF skeleton (names, topology, hinges); "
+        "'any': track any kinematic tree",
+    )
     recovery: bool = Field(True, description="detect lost limbs (fit error jumps) and re-acquire them, with a warning")
     recovery_error_jump: float = Field(
         RecoveryOptions.error_jump, gt=1, description="a limb is suspect above this multiple of its recent median error"
@@ -83,7 +90,11 @@ class HierarchicalTracker(Stage):
 
     def run(self, ctx: Context, model: BodyModel, sequence: MultiViewSequence) -> dict:
         p: TrackerParams = self.params  # type: ignore[assignment]
-        tm = _subsampled(TrackModel.of(model), p.max_points_per_part)
+        _check_inputs(ctx, model, sequence, p.skeleton)
+        try:
+            tm = _subsampled(TrackModel.of(model), p.max_points_per_part)
+        except ValueError as exc:
+            raise StageError(f"the body model cannot be tracked: {exc}") from None
         recovery = RecoveryOptions(error_jump=p.recovery_error_jump, enabled=p.recovery)
         options = TrackOptions(self.method, p.prediction_gain, self._solve_options(tm, p), recovery)
         frames = _Frames(sequence)
@@ -100,9 +111,12 @@ class HierarchicalTracker(Stage):
                 start = auto_start(tm, frames[0], p.headings, options.solve)
             except ValueError as exc:
                 raise StageError(str(exc)) from None
-        result = track(tm, frames, start, options, progress=lambda done, total: ctx.progress("tracking", done, total))
+        names = list(sequence.frame_names)
+        numbers = frame_numbers(names)
+        result = track(tm, frames, start, options, lambda done, total: ctx.progress("tracking", done, total), numbers)
         for message in result.messages:
             ctx.warn(message)
+        _warn_views(ctx, result, names, [c.name for c in sequence.rig.cameras])
         poses = Poses(
             tm.tree,
             tuple(sequence.frame_names),
@@ -139,6 +153,41 @@ class AllAtOnceTracker(HierarchicalTracker):
 
     name = "all-at-once"
     method = "all-at-once"
+
+
+def _check_inputs(ctx: Context, model: BodyModel, sequence: MultiViewSequence, skeleton: str) -> None:
+    """Errors for a model the tracker cannot use on this capture, warnings for what weakens it."""
+    if skeleton == "human":
+        differs = skeleton_mismatch(model.tree, BODY_SHAPE)
+        if differs:
+            raise StageError(
+                f"the body model's skeleton is not the human one the tracker expects ({differs}); "
+                "set track.skeleton=any to track another tree"
+            )
+    cams = len(sequence.rig.cameras)
+    if cams < MIN_VIEWS:
+        raise StageError(f"the capture has {cams} camera(s); tracking needs at least {MIN_VIEWS}")
+    if model.n_cameras and cams < model.n_cameras:
+        ctx.warn(
+            f"the capture has {cams} cameras, fewer than the {model.n_cameras} the body model was built with: "
+            "each pose rests on fewer silhouettes, so expect larger errors and more lost limbs"
+        )
+    for line in frame_gaps(list(sequence.frame_names)):
+        ctx.warn(f"{line}: the prediction spans the gap at constant velocity")
+
+
+def _warn_views(ctx: Context, result: TrackResult, names: list[str], cameras: list[str]) -> None:
+    """Warnings naming the frames the subject was out of the capture volume or out of some views."""
+    if result.unseen.any():
+        ctx.warn(
+            f"the subject is out of the capture volume (seen by fewer than {MIN_VIEWS} cameras) in frame(s) "
+            f"{name_frames(names, result.unseen)}: no pose there (NaN)"
+        )
+    for c in np.flatnonzero(result.cut.any(axis=0)):
+        ctx.warn(
+            f"the subject leaves camera {cameras[c]!r}'s view (its silhouette touches the image border) in "
+            f"frame(s) {name_frames(names, result.cut[:, c])}: poses there rest on the other cameras"
+        )
 
 
 def _subsampled(model: TrackModel, n: int) -> TrackModel:

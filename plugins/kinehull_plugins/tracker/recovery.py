@@ -23,6 +23,7 @@ from kinehull_plugins.aligner.frames import FrameImages
 
 from .groups import Group
 from .model import TrackModel
+from .problem import FitOptions
 from .solve import SolveOptions, fit_frame, group_errors
 
 
@@ -51,6 +52,9 @@ class RecoveryOptions:
     error_slack: float = 0.25
     min_move: float = 0.05
     enabled: bool = True
+
+
+DEFAULT_RECOVERY = RecoveryOptions()
 
 
 def coverage_level(frame: FrameImages, width: int) -> FrameImages:
@@ -230,6 +234,30 @@ class LimbFix:
     source: str
 
 
+class LimbScorer:
+    """Scores poses of one limb in one frame, the rest of the body held at ``pose``: silhouette
+    coverage on the coarse level (``Coverage``) and the limb's fit error; ``best`` applies
+    ``choose``."""
+
+    def __init__(self, model: TrackModel, frame: FrameImages, pose: np.ndarray, group: Group, options: RecoveryOptions):
+        self.model, self.frame, self.group, self.options = model, frame, group, options
+        others = np.setdiff1d(np.arange(len(model.tree.part_names)), group.parts)
+        self.limb_points = subsample(model, group.parts, options.points_per_part)
+        base = place(model, pose, subsample(model, others, options.points_per_part))[0]
+        self.coverage = Coverage(coverage_level(frame, options.search_width), base)
+
+    def mismatch(self, poses: np.ndarray) -> np.ndarray:
+        """(H,) silhouette mismatch (pixels) of the limb at each of poses (H, n_dof)."""
+        return self.coverage.mismatch(place(self.model, poses, self.limb_points))
+
+    def best(self, poses: np.ndarray, fit: FitOptions) -> tuple[int, np.ndarray]:
+        """The index ``choose`` keeps of poses (K, n_dof), poses[0] the reference candidate, and the
+        (K,) fit errors."""
+        err = np.array([group_errors(self.model, self.frame, p, [self.group], fit)[0] for p in poses])
+        tol = self.options.coverage_tol * self.coverage.total
+        return choose(self.mismatch(poses), err, tol, self.options.error_slack), err
+
+
 def recover_limb(
     model: TrackModel,
     frame: FrameImages,
@@ -237,25 +265,21 @@ def recover_limb(
     previous: np.ndarray | None,
     group: Group,
     solve: SolveOptions,
-    options: RecoveryOptions = RecoveryOptions(),
+    options: RecoveryOptions = DEFAULT_RECOVERY,
 ) -> LimbFix:
     """Re-acquire ``group`` in ``frame``: the tracked pose (n_dof,) against an LM fit from the
     previous frame's limb (``previous``, or None) and from the ``refine`` best search hypotheses,
     kept by ``choose``."""
-    coarse = coverage_level(frame, options.search_width)
-    others = np.setdiff1d(np.arange(len(model.tree.part_names)), group.parts)
-    limb_pts = subsample(model, group.parts, options.points_per_part)
-    coverage = Coverage(coarse, place(model, tracked, subsample(model, others, options.points_per_part))[0])
+    scorer = LimbScorer(model, frame, tracked, group, options)
     grid = limb_hypotheses(model, group, tracked, options)
-    scores = coverage.mismatch(place(model, grid, limb_pts))
-    best = distinct_best(scores, limb_landmarks(model, group, grid), options.refine, 2 * options.min_move)
+    best = distinct_best(
+        scorer.mismatch(grid), limb_landmarks(model, group, grid), options.refine, 2 * options.min_move
+    )
     starts = [("previous", _with_limb(tracked, previous, group))] if previous is not None else []
     starts += [("search", grid[i]) for i in best]
     candidates = [("tracked", tracked)] + [(s, fit_frame(model, frame, p, [group], solve).pose) for s, p in starts]
     poses = np.stack([p for _, p in candidates])
-    mism = coverage.mismatch(place(model, poses, limb_pts))
-    err = np.array([group_errors(model, frame, p, [group], solve.fit)[0] for p in poses])
-    i = choose(mism, err, options.coverage_tol * coverage.total, options.error_slack)
+    i, err = scorer.best(poses, solve.fit)
     marks = limb_landmarks(model, group, poses[[0, i]])
     moved = float(np.linalg.norm(marks[1] - marks[0], axis=-1).max())
     return LimbFix(poses[i], float(err[i]), moved > options.min_move, candidates[i][0])

@@ -13,9 +13,10 @@ from threadpoolctl import threadpool_limits
 from kinehull_plugins.aligner.frames import FrameImages
 
 from .groups import Group, limbs, whole
+from .inputs import MIN_VIEWS, views_of_subject
 from .model import TrackModel
 from .prediction import predict
-from .recovery import RecoveryOptions, recover_limb, suspicion
+from .recovery import DEFAULT_RECOVERY, LimbScorer, RecoveryOptions, recover_limb, suspicion
 from .solve import DEFAULT_SOLVE, SolveOptions, fit_frame, group_errors
 
 METHODS = ("hierarchical", "all-at-once")
@@ -44,13 +45,17 @@ class TrackResult:
     """poses (F, n_dof); limb_names (L,); limb_error (F, L) RMS error (colour units) of each limb's
     points at the fitted pose; seconds (F,) wall time of each frame's fit; n_evals (F,);
     recoveries: (frame index, limb name) of each limb re-acquired; messages: one line per
-    recovery, naming the frame and the limb."""
+    recovery, naming the frame and the limb; unseen (F,) bool: frames fewer than ``MIN_VIEWS``
+    cameras see the subject in (no pose: NaN rows); cut (F, C) bool: the subject's silhouette
+    touches that camera's image border (it is partly outside the view)."""
 
     poses: np.ndarray
     limb_names: tuple[str, ...]
     limb_error: np.ndarray
     seconds: np.ndarray
     n_evals: np.ndarray
+    unseen: np.ndarray
+    cut: np.ndarray = field(default_factory=lambda: np.zeros((0, 0), bool))
     recoveries: list[tuple[int, str]] = field(default_factory=list)
     messages: list[str] = field(default_factory=list)
 
@@ -61,41 +66,66 @@ def track(
     initial_pose: np.ndarray,
     options: TrackOptions = TrackOptions(),
     progress: Callable[[int, int], None] | None = None,
+    times: np.ndarray | None = None,
 ) -> TrackResult:
-    """Fit the model to every frame; frame 0 starts from ``initial_pose`` (n_dof,), each later frame
-    from the prediction of the poses fitted before it. A limb whose error jumps against its recent
-    history (``recovery.suspicion``) is re-acquired (``recovery.recover_limb``) before the next
-    frame is predicted from it."""
+    """Fit the model to every frame; the first frame with the subject in view starts from
+    ``initial_pose`` (n_dof,), each later one from the prediction of the last two poses, its
+    velocity scaled to the time since (``times`` (F,), e.g. frame numbers: a gap of missing frames
+    is a longer step; None: equal steps). A limb whose error jumps against its recent history
+    (``recovery.suspicion``) is re-acquired (``recovery.recover_limb``) before the next frame is
+    predicted from it. Frames fewer than ``MIN_VIEWS`` cameras see the subject in get no pose."""
     limb_groups = limbs(model.tree)
     groups = limb_groups if options.method == "hierarchical" else [whole(model.tree)]
     F, n = len(frames), model.tree.n_dof
     poses = np.empty((F, n))
     errors = np.empty((F, len(limb_groups)))
     seconds, evals = np.zeros(F), np.zeros(F, dtype=np.intp)
+    t = np.arange(F, dtype=np.float64) if times is None else np.asarray(times, dtype=np.float64)
     history: list[list[float]] = [[] for _ in limb_groups]
-    result = TrackResult(poses, tuple(g.name for g in limb_groups), errors, seconds, evals)
+    result = TrackResult(poses, tuple(g.name for g in limb_groups), errors, seconds, evals, np.zeros(F, bool))
+    cuts = []
+    fitted: list[int] = []
     # One BLAS thread, as in the aligner: the products are small and a threaded BLAS spins between them.
     with threadpool_limits(limits=1, user_api="blas"):
         for k, frame in enumerate(frames):
             t0 = time.perf_counter()
-            guess = (
-                np.asarray(initial_pose, dtype=np.float64)
-                if k == 0
-                else predict(poses[max(0, k - 2) : k], options.prediction_gain)
-            )
-            for name in {limb for frame_k, limb in result.recoveries if frame_k == k - 1}:
+            seen, cut = views_of_subject(frame.masks)
+            cuts.append(cut)
+            if seen.sum() < MIN_VIEWS:
+                poses[k], errors[k], result.unseen[k] = np.nan, np.nan, True
+                if progress is not None:
+                    progress(k + 1, F)
+                continue
+            guess = _guess(poses, fitted, t[k], t, initial_pose, options.prediction_gain)
+            for name in {limb for frame_k, limb in result.recoveries if fitted and frame_k == fitted[-1]}:
                 # a limb re-acquired in the last frame has no velocity to trust: it jumped there
                 dofs = limb_groups[result.limb_names.index(name)].dofs
-                guess[dofs] = poses[k - 1, dofs]
+                guess[dofs] = poses[fitted[-1], dofs]
             fit = fit_frame(model, frame, guess, groups, options.solve)
             poses[k] = fit.pose
             errors[k] = group_errors(model, frame, fit.pose, limb_groups, options.solve.fit)
             if options.recovery.enabled:
-                _recover(model, frame, k, result, limb_groups, history, options)
+                _recover(model, frame, k, result, limb_groups, history, options, fitted[-1] if fitted else None)
+            fitted.append(k)
             seconds[k], evals[k] = time.perf_counter() - t0, fit.n_evals
             if progress is not None:
                 progress(k + 1, F)
+    if cuts:
+        result.cut = np.stack(cuts)
     return result
+
+
+def _guess(
+    poses: np.ndarray, fitted: list[int], now: float, t: np.ndarray, initial: np.ndarray, gain: float
+) -> np.ndarray:
+    """The initial pose of the frame at time ``now``: ``initial`` before any fit, else the constant-
+    velocity prediction from the last two fitted frames, the velocity scaled to the step from the
+    last one (a longer step after missing frames)."""
+    if not fitted:
+        return np.asarray(initial, dtype=np.float64).copy()
+    last = fitted[-2:]
+    scale = 1.0 if len(last) < 2 else (now - t[last[1]]) / max(t[last[1]] - t[last[0]], 1e-12)
+    return predict(poses[last], gain * scale)
 
 
 def _recover(
@@ -106,6 +136,7 @@ def _recover(
     limb_groups: list[Group],
     history: list[list[float]],
     options: TrackOptions,
+    previous: int | None,
 ) -> None:
     """Check frame k's limbs (not the root: its group is the whole body's anchor) and re-acquire
     the suspect ones in place, the most suspect first: a lost limb raises its neighbours' errors
@@ -124,7 +155,8 @@ def _recover(
             break
         tried.add(g)
         group, err = limb_groups[g], float(result.limb_error[k, g])
-        fix = recover_limb(model, frame, result.poses[k], result.poses[k - 1] if k else None, group, options.solve, rec)
+        before = None if previous is None else result.poses[previous]
+        fix = recover_limb(model, frame, result.poses[k], before, group, options.solve, rec)
         if fix.recovered:
             result.recoveries.append((k, group.name))
             result.messages.append(
@@ -160,6 +192,7 @@ def auto_start(
     headings: int = 12,
     options: SolveOptions = DEFAULT_SOLVE,
     hinge_deg: tuple[float, ...] = HINGE_HYPOTHESES_DEG,
+    recovery: RecoveryOptions = DEFAULT_RECOVERY,
 ) -> np.ndarray:
     """The first frame's pose when the subject stands roughly in the model's reference pose,
     anywhere, facing any direction.
@@ -167,8 +200,11 @@ def auto_start(
     The model's centroid is put on ``silhouette_centre``, turned about world z to each of
     ``headings`` directions; the torso of each is fitted (6 DOF) and the heading with the least
     error wins. Then each limb is fitted from its reference rotation with its hinges set to each of
-    ``hinge_deg`` in turn, keeping the least-error fit: a bent elbow or knee is a local minimum
-    away from a straight start. Returns (n_dof,)."""
+    ``hinge_deg`` in turn: a bent elbow or knee is a local minimum away from a straight start.
+    The fit kept is the one that best explains the silhouettes, the least fit error among those
+    that explain them equally well (``recovery.LimbScorer``, candidate 0 the straight start): by
+    colour alone a knee folded back onto the thigh can beat the straight leg, whose lower half
+    only the silhouettes see. Returns (n_dof,)."""
     ref = model.reference_pose
     groups = limbs(model.tree)
     torso = groups[0]
@@ -192,7 +228,6 @@ def auto_start(
             for deg in hinge_deg if hinges else (0.0,):
                 start = best.copy()
                 start[hinges] = ref[hinges] + np.radians(deg)
-                fitted = fit_frame(model, frame, start, [group], options).pose
-                tries.append((group_errors(model, frame, fitted, [group], options.fit)[0], fitted))
-            best = min(tries, key=lambda t: t[0])[1]
+                tries.append(fit_frame(model, frame, start, [group], options).pose)
+            best = tries[LimbScorer(model, frame, best, group, recovery).best(np.stack(tries), options.fit)[0]]
     return best
