@@ -8,6 +8,7 @@ with a BVH file the studio's BVH parser reads and a comparison of two variants.
 
 from __future__ import annotations
 
+import json
 import re
 import shlex
 import subprocess
@@ -68,6 +69,10 @@ def test_following_the_tutorial_reaches_a_bvh_and_a_comparison(tmp_path, monkeyp
     assert bvh.motion.shape[0] == 20 and np.isfinite(bvh.motion).all()
     assert bvh.frame_time == pytest.approx(1 / 30)
     assert (tmp_path / "runs/tutorial/mocap/artifacts/poses.trc").is_file()
+    # The automatic start once folded the right knee back onto the thigh (178 deg where the truth is 0)
+    metrics = json.loads((tmp_path / "runs/tutorial/mocap/artifacts/metrics.json").read_text())
+    scalars = metrics["nodes"]["evaluate"]["metrics"]["scalars"]
+    assert scalars["right_knee_angle_rmse_deg"] < 10 and scalars["hinge_angle_rmse_deg"] < 10, scalars
 
     compared = next(out for line, out in outputs.items() if " compare " in f" {line[len(KINEHULL) :]}")
     assert "all-at-once" in compared and "joint_position_mean_mm" in compared

@@ -36,7 +36,8 @@ class RecoveryOptions:
     hypotheses refined by LM. points_per_part: points per part the search projects.
     coverage_tol: hypotheses whose silhouette mismatch is within this share of the silhouettes'
     pixels of the best one's count as equal, and the lowest fit error among them wins;
-    error_slack: no hypothesis with a fit error above ``1 + error_slack`` times the tracked one's.
+    error_slack: no hypothesis with a fit error above ``1 + error_slack`` times the tracked one's;
+    keep_margin: the tracked fit stays unless another beats its error by this share (``choose``).
     min_move: a chosen hypothesis is a recovery (reported) when some joint or tip of the limb moved
     this far (metres) from the tracked fit. enabled: False turns detection and recovery off."""
 
@@ -50,6 +51,7 @@ class RecoveryOptions:
     points_per_part: int = 80
     coverage_tol: float = 0.01
     error_slack: float = 0.25
+    keep_margin: float = 0.1
     min_move: float = 0.05
     enabled: bool = True
 
@@ -205,16 +207,20 @@ def distinct_best(scores: np.ndarray, landmarks: np.ndarray, k: int, spacing: fl
     return taken
 
 
-def choose(mismatch: np.ndarray, error: np.ndarray, tol: float, slack: float) -> int:
-    """The candidate to keep, candidate 0 being the tracked fit: of those whose fit error is at
-    most ``1 + slack`` times candidate 0's, the ones within ``tol`` pixels of their least
-    silhouette mismatch, and of these the one with the least fit error.
+def choose(mismatch: np.ndarray, error: np.ndarray, tol: float, slack: float, margin: float) -> int:
+    """The candidate to keep, candidate 0 being the tracked fit (or the plain start): of those whose
+    fit error is at most ``1 + slack`` times candidate 0's, the ones within ``tol`` pixels of their
+    least silhouette mismatch, and of these the one with the least fit error; candidate 0 stays
+    if it is among them and the winner's error is not ``margin`` (a share) below its own.
 
     Why the slack: a limb can lower the mismatch by moving into the silhouette another lost limb
-    left unexplained, at a much higher colour error; a re-acquired limb fits its colours too."""
+    left unexplained, at a much higher colour error; a re-acquired limb fits its colours too. Why
+    the margin: where the images barely fix a DOF (an arm's twist about itself) a hypothesis can
+    win by a hair and be far off."""
     ok = np.flatnonzero(error <= (1 + slack) * error[0])
     near = ok[mismatch[ok] <= mismatch[ok].min() + tol]
-    return int(near[np.argmin(error[near])])
+    best = int(near[np.argmin(error[near])])
+    return 0 if 0 in near and error[best] > (1 - margin) * error[0] else best
 
 
 def suspicion(error: float, history: list[float]) -> float:
@@ -255,7 +261,8 @@ class LimbScorer:
         (K,) fit errors."""
         err = np.array([group_errors(self.model, self.frame, p, [self.group], fit)[0] for p in poses])
         tol = self.options.coverage_tol * self.coverage.total
-        return choose(self.mismatch(poses), err, tol, self.options.error_slack), err
+        o = self.options
+        return choose(self.mismatch(poses), err, tol, o.error_slack, o.keep_margin), err
 
 
 def recover_limb(
