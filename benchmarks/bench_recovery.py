@@ -2,7 +2,7 @@
 right knee moves up to 26 cm a frame, and without recovery the right leg is lost from frame 39 on.
 
     .venv/bin/python benchmarks/bench_recovery.py            # 48 frames at 320x240
-    .venv/bin/python benchmarks/bench_recovery.py --quick    # frames 30..47 at 160x120
+    .venv/bin/python benchmarks/bench_recovery.py --quick    # only frames 34..47 tracked
 
 8 cameras, noise-free, the subject's true surface as the model (``bench_tracker``'s setup), frame 0
 from the true pose, hierarchical; the same clip tracked with recovery off (the anchor) and on.
@@ -38,22 +38,24 @@ def longest_run(flags: np.ndarray) -> int:
 
 
 def measure(quick: bool) -> list[dict]:
-    start, frames, width = (START + 30, 18, 160) if quick else (START, 48, 320)
-    cap, views = capture(CLIP, start, None, frames, width)
+    frames, width = 48, 320
+    cap, views = capture(CLIP, START, None, frames, width)
+    first = 34 if quick else 0  # quick: from the true pose a few frames before the leg is lost
+    views, truth, names = views[first:], cap.poses[first:], cap.frame_names[first:]
     model = studio_model(cap.subject, 400, light=cap.spec.light)
     out = []
     for enabled in (False, True):
         options = TrackOptions(recovery=dataclasses.replace(TrackOptions().recovery, enabled=enabled))
         t0 = time.perf_counter()
-        res = track(model, views, cap.poses[0], options)
+        res = track(model, views, truth[0], options)
         seconds = time.perf_counter() - t0
-        s = pose_accuracy(model.tree, res.poses, cap.subject.tree, cap.poses).scalars()
-        names, off = limb_offsets_m(model.tree, res.poses, cap.subject.tree, cap.poses, model.tips())
+        s = pose_accuracy(model.tree, res.poses, cap.subject.tree, truth).scalars()
+        _, off = limb_offsets_m(model.tree, res.poses, cap.subject.tree, truth, model.tips())
         lost = (off > LOST_M).any(axis=1)
         out.append(
             {
                 "recovery": enabled,
-                "size": f"{frames}f {width}x{width * 3 // 4}",
+                "size": f"{len(views)}f {width}x{width * 3 // 4}",
                 "joint mm mean": s["joint_position_mean_mm"],
                 "joint mm max": s["joint_position_max_mm"],
                 "ball deg": s["ball_joint_angle_rmse_deg"],
@@ -61,8 +63,9 @@ def measure(quick: bool) -> list[dict]:
                 "limb off max cm": 100 * float(off.max()),
                 "frames >10cm": int(lost.sum()),
                 "longest lost run": longest_run(lost),
-                "recoveries": " ".join(f"{cap.frame_names[k]}:{name}" for k, name in res.recoveries) or "-",
-                "s/frame": seconds / frames,
+                "recoveries": " ".join(f"{names[k]}:{name}" for k, name in res.recoveries) or "-",
+                "attempts": len(res.attempts),
+                "s/frame": seconds / len(views),
                 "time_s": seconds,
             }
         )

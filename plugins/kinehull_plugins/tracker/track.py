@@ -45,7 +45,8 @@ class TrackResult:
     """poses (F, n_dof); limb_names (L,); limb_error (F, L) RMS error (colour units) of each limb's
     points at the fitted pose; seconds (F,) wall time of each frame's fit; n_evals (F,);
     recoveries: (frame index, limb name) of each limb re-acquired; messages: one line per
-    recovery, naming the frame and the limb; unseen (F,) bool: frames fewer than ``MIN_VIEWS``
+    recovery, naming the frame and the limb; attempts: (frame index, limb name) of every suspect
+    limb a recovery was tried for (re-acquired or not); unseen (F,) bool: frames fewer than ``MIN_VIEWS``
     cameras see the subject in (no pose: NaN rows); cut (F, C) bool: the subject's silhouette
     touches that camera's image border (it is partly outside the view)."""
 
@@ -57,6 +58,7 @@ class TrackResult:
     unseen: np.ndarray
     cut: np.ndarray = field(default_factory=lambda: np.zeros((0, 0), bool))
     recoveries: list[tuple[int, str]] = field(default_factory=list)
+    attempts: list[tuple[int, str]] = field(default_factory=list)
     messages: list[str] = field(default_factory=list)
 
 
@@ -155,6 +157,7 @@ def _recover(
             break
         tried.add(g)
         group, err = limb_groups[g], float(result.limb_error[k, g])
+        result.attempts.append((k, group.name))
         before = None if previous is None else result.poses[previous]
         fix = recover_limb(model, frame, result.poses[k], before, group, options.solve, rec)
         if fix.recovered:
