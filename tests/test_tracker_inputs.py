@@ -9,10 +9,13 @@ import pytest
 from kinehull.artifacts import CameraRig, FrameViews, MultiViewSequence, read_model, write_model
 from kinehull.geometry.kinematics import KinematicTree
 from kinehull.stage import Context, StageError
+from kinehull_plugins.exporters.mocap_files import PosesBvh
 from kinehull_plugins.model.truth import true_body_model
 from kinehull_plugins.studio.body import BODY_SHAPE, ArticulatedHuman
+from kinehull_plugins.studio.bvh import parse_bvh
 from kinehull_plugins.studio.capture import StudioCapture, StudioSpec
 from kinehull_plugins.studio.render import render_frame
+from kinehull_plugins.tracker.accuracy import pose_accuracy
 from kinehull_plugins.tracker.inputs import frame_gaps, name_frames, skeleton_mismatch, views_of_subject
 from kinehull_plugins.tracker.plugin import HierarchicalTracker, TrackerParams
 from kinehull_plugins.tracker.track import _guess
@@ -89,6 +92,15 @@ def test_fewer_cameras_gaps_and_a_subject_out_of_view_are_named(scene, tmp_path)
     # tracking goes on after the gap: frame 000005 from the poses before it
     err = np.linalg.norm(poses.joint_positions[4] - model.tree.joint_centres(model.reference_pose), axis=-1)
     assert err.max() < 0.03, err
+    # the frame without a pose: left out of the accuracy, held in the BVH (which has no missing value)
+    truth = np.repeat(model.reference_pose[None], 5, axis=0)
+    acc = pose_accuracy(model.tree, poses.params, model.tree, truth)
+    assert np.isnan(acc.position_mm[3]).all() and np.isfinite(list(acc.scalars().values())).all()
+    ctx.warnings.clear()
+    PosesBvh(PosesBvh.Params()).run(ctx, poses)
+    assert (
+        parse_bvh(tmp_path / "poses.bvh").motion.shape[0] == 5 and "hold the nearest pose (000004)" in ctx.warnings[0]
+    )
 
 
 def test_frame_names_and_views():

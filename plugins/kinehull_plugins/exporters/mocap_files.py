@@ -8,7 +8,7 @@ import numpy as np
 
 from kinehull.artifacts import Poses
 from kinehull.io.mocap_files import write_bvh, write_trc
-from kinehull.stage import Context, Params, Port, Stage
+from kinehull.stage import Context, Params, Port, Stage, StageError
 from kinehull_plugins.exporters.filenames import artifact_filename
 
 
@@ -45,8 +45,25 @@ class PosesBvh(Stage):
 
     def run(self, ctx: Context, poses: Poses) -> dict:
         path = ctx.artifact_dir / self.params.filename  # type: ignore[attr-defined]
-        write_bvh(path, poses.tree, poses.params, poses.fps or 30.0, poses.ends)
+        if not np.isfinite(poses.params).all(axis=1).any():
+            raise StageError("no frame has a pose (the subject out of view throughout): no BVH written")
+        params, held = held_poses(poses.params)
+        if held.any():
+            where = ", ".join(poses.frame_names[k] for k in np.flatnonzero(held)[:10])
+            ctx.warn(
+                f"BVH has no missing value: {int(held.sum())} frame(s) without a pose hold the nearest pose ({where})"
+            )
+        write_bvh(path, poses.tree, params, poses.fps or 30.0, poses.ends)
         return {}
+
+
+def held_poses(params: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """params (F, n) with NaN rows (frames without a pose), at least one row finite -> the same with
+    each such row the last earlier pose (the first pose before any), and which rows were filled (F,)."""
+    held = ~np.isfinite(params).all(axis=1)
+    good = np.flatnonzero(~held)
+    source = good[np.clip(np.searchsorted(good, np.arange(len(params)), side="right") - 1, 0, None)]
+    return params[source], held
 
 
 class TrcParams(Params):

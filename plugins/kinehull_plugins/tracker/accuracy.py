@@ -16,7 +16,8 @@ class PoseAccuracy:
     """joint_names (J,); position_mm (F, J) world distance of each joint centre from the truth;
     angle_deg (F, J): a ball joint's geodesic angle between the estimated and true rotations (in the
     parent's frame), a hinge's angle difference; root_rotation_deg (F,), root_mm (F,): the root's;
-    is_hinge (J,) bool, from the tree."""
+    is_hinge (J,) bool, from the tree. Frames without a pose (NaN rows: the subject out of view)
+    are NaN here and left out of the summaries."""
 
     joint_names: tuple[str, ...]
     position_mm: np.ndarray
@@ -27,13 +28,13 @@ class PoseAccuracy:
 
     @property
     def position_mean_mm(self) -> np.ndarray:
-        """(J,) mean over frames."""
-        return self.position_mm.mean(axis=0)
+        """(J,) mean over the frames with a pose."""
+        return _over_frames(np.mean, self.position_mm)
 
     @property
     def angle_rmse_deg(self) -> np.ndarray:
-        """(J,) RMS over frames."""
-        return np.sqrt((self.angle_deg**2).mean(axis=0))
+        """(J,) RMS over the frames with a pose."""
+        return np.sqrt(_over_frames(np.mean, self.angle_deg**2))
 
     def scalars(self) -> dict[str, float]:
         """Summary numbers (means over joints of the per-joint figures, and the worst joint)."""
@@ -42,13 +43,21 @@ class PoseAccuracy:
         return {
             "joint_position_mean_mm": float(self.position_mean_mm.mean()),
             "joint_position_worst_joint_mm": float(self.position_mean_mm.max()),
-            "joint_position_max_mm": float(self.position_mm.max()),
+            "joint_position_max_mm": float(_over_frames(np.max, self.position_mm).max()),
             "joint_angle_rmse_deg": float(np.sqrt((rmse**2).mean())),
             "ball_joint_angle_rmse_deg": float(np.sqrt((rmse[~hinge] ** 2).mean())) if (~hinge).any() else 0.0,
             "hinge_angle_rmse_deg": float(np.sqrt((rmse[hinge] ** 2).mean())) if hinge.any() else 0.0,
-            "root_rotation_rmse_deg": float(np.sqrt((self.root_rotation_deg**2).mean())),
-            "root_position_mean_mm": float(self.root_mm.mean()),
+            "root_rotation_rmse_deg": float(np.sqrt(_over_frames(np.mean, self.root_rotation_deg**2))),
+            "root_position_mean_mm": float(_over_frames(np.mean, self.root_mm)),
         }
+
+
+def _over_frames(reduce, values: np.ndarray) -> np.ndarray:
+    """``reduce`` over axis 0 of values (F, ...) on the frames whose values are all finite."""
+    finite = np.isfinite(values.reshape(len(values), -1)).all(axis=1)
+    if not finite.any():
+        return np.full(values.shape[1:], np.nan)
+    return reduce(values[finite], axis=0)
 
 
 def pose_accuracy(tree: KinematicTree, est: np.ndarray, true_tree: KinematicTree, true: np.ndarray) -> PoseAccuracy:
