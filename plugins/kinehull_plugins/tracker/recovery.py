@@ -41,7 +41,7 @@ class RecoveryOptions:
     min_move: a chosen hypothesis is a recovery (reported) when some joint or tip of the limb moved
     this far (metres) from the tracked fit. enabled: False turns detection and recovery off."""
 
-    error_jump: float = 1.4
+    error_jump: float = 1.25
     history: int = 10
     search_width: int = 80
     directions: int = 48
