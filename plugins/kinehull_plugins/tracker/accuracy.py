@@ -16,7 +16,8 @@ class PoseAccuracy:
     """joint_names (J,); position_mm (F, J) world distance of each joint centre from the truth;
     angle_deg (F, J): a ball joint's geodesic angle between the estimated and true rotations (in the
     parent's frame), a hinge's angle difference; root_rotation_deg (F,), root_mm (F,): the root's;
-    is_hinge (J,) bool, from the tree."""
+    is_hinge (J,) bool, from the tree. Frames without a pose (NaN rows: the subject out of view)
+    are NaN here and left out of the summaries."""
 
     joint_names: tuple[str, ...]
     position_mm: np.ndarray
@@ -27,13 +28,13 @@ class PoseAccuracy:
 
     @property
     def position_mean_mm(self) -> np.ndarray:
-        """(J,) mean over frames."""
-        return self.position_mm.mean(axis=0)
+        """(J,) mean over the frames with a pose."""
+        return _over_frames(np.mean, self.position_mm)
 
     @property
     def angle_rmse_deg(self) -> np.ndarray:
-        """(J,) RMS over frames."""
-        return np.sqrt((self.angle_deg**2).mean(axis=0))
+        """(J,) RMS over the frames with a pose."""
+        return np.sqrt(_over_frames(np.mean, self.angle_deg**2))
 
     def scalars(self) -> dict[str, float]:
         """Summary numbers (means over joints of the per-joint figures, and the worst joint)."""
@@ -42,13 +43,21 @@ class PoseAccuracy:
         return {
             "joint_position_mean_mm": float(self.position_mean_mm.mean()),
             "joint_position_worst_joint_mm": float(self.position_mean_mm.max()),
-            "joint_position_max_mm": float(self.position_mm.max()),
+            "joint_position_max_mm": float(_over_frames(np.max, self.position_mm).max()),
             "joint_angle_rmse_deg": float(np.sqrt((rmse**2).mean())),
             "ball_joint_angle_rmse_deg": float(np.sqrt((rmse[~hinge] ** 2).mean())) if (~hinge).any() else 0.0,
             "hinge_angle_rmse_deg": float(np.sqrt((rmse[hinge] ** 2).mean())) if hinge.any() else 0.0,
-            "root_rotation_rmse_deg": float(np.sqrt((self.root_rotation_deg**2).mean())),
-            "root_position_mean_mm": float(self.root_mm.mean()),
+            "root_rotation_rmse_deg": float(np.sqrt(_over_frames(np.mean, self.root_rotation_deg**2))),
+            "root_position_mean_mm": float(_over_frames(np.mean, self.root_mm)),
         }
+
+
+def _over_frames(reduce, values: np.ndarray) -> np.ndarray:
+    """``reduce`` over axis 0 of values (F, ...) on the frames whose values are all finite."""
+    finite = np.isfinite(values.reshape(len(values), -1)).all(axis=1)
+    if not finite.any():
+        return np.full(values.shape[1:], np.nan)
+    return reduce(values[finite], axis=0)
 
 
 def pose_accuracy(tree: KinematicTree, est: np.ndarray, true_tree: KinematicTree, true: np.ndarray) -> PoseAccuracy:
@@ -70,3 +79,27 @@ def pose_accuracy(tree: KinematicTree, est: np.ndarray, true_tree: KinematicTree
     root = rotation_angle_deg(np.swapaxes(R0, -1, -2) @ T0)
     root_mm = 1000 * np.linalg.norm(est[:, 3:6] - true[:, 3:6], axis=-1)
     return PoseAccuracy(tree.joint_names, pos, ang, root, root_mm, tree.is_hinge)
+
+
+def limb_offsets_m(
+    tree: KinematicTree, est: np.ndarray, true_tree: KinematicTree, true: np.ndarray, ends: np.ndarray
+) -> tuple[tuple[str, ...], np.ndarray]:
+    """How far each limb is off: the joints on the root (the limbs, as ``groups.limbs`` names them)
+    and (F, L) metres, the largest distance over the limb's joint centres and its leaf parts' tips
+    (``ends`` (P, 3) in the part frames, ``Poses.ends``) between est and true (F, n_dof).
+
+    The tips matter: a knee folded back leaves the knee's centre where it was but moves the foot."""
+    est, true = np.atleast_2d(est), np.atleast_2d(true)
+    Ta, Tb = tree.forward(est), true_tree.forward(true)
+    leaves = [p for p in range(len(tree.part_names)) if np.isfinite(ends[p]).all()]
+    La, Lb = Ta[:, leaves], Tb[:, leaves]
+    tip_a = np.einsum("fpij,pj->fpi", La[..., :3, :3], ends[leaves]) + La[..., :3, 3]
+    tip_b = np.einsum("fpij,pj->fpi", Lb[..., :3, :3], ends[leaves]) + Lb[..., :3, 3]
+    gap = {p: np.linalg.norm(Ta[:, p, :3, 3] - Tb[:, p, :3, 3], axis=-1) for p in range(1, len(tree.part_names))}
+    gap |= {p: np.maximum(gap[p], np.linalg.norm(tip_a[:, i] - tip_b[:, i], axis=-1)) for i, p in enumerate(leaves)}
+    names, cols = [], []
+    for j, name in enumerate(tree.joint_names):
+        if tree.parents[j] == 0:
+            names.append(name)
+            cols.append(np.max([gap[p] for p in tree.subtree(name)], axis=0))
+    return tuple(names), np.stack(cols, axis=1)
