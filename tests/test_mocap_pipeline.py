@@ -5,6 +5,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import rerun.chunk
 
 from kinehull.artifacts import write_model
 from kinehull.io.mocap_files import read_trc
@@ -49,6 +50,31 @@ def test_poses_match_the_truth_and_leave_as_files(mocap_run):
     names, X, rate = read_trc(art / "poses.trc")
     assert rate == 30.0 and names[:2] == ["root", "left_shoulder"]
     np.testing.assert_allclose(X[:, 1:9], poses.joint_positions, atol=1e-6)
+
+
+def test_joint_angle_plot_and_curves_follow_the_truth(mocap_run):
+    out, result = mocap_run
+    data = (out / "artifacts" / "joint_angles.png").read_bytes()
+    assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 20_000
+    m = result.output("evaluate", "metrics")
+    for joint in m.meta["joint_names"]:
+        est, true = m.arrays[f"joint_angle/{joint}/estimate"], m.arrays[f"joint_angle/{joint}/truth"]
+        assert est.shape == true.shape == (10,)
+        assert np.sqrt(np.mean((est - true) ** 2)) < 3, joint
+    knee = m.arrays["joint_angle/left_knee/truth"]
+    assert np.ptp(knee) > 20  # the exercise bends the knee: the curves are not flat
+
+
+def test_the_tracked_model_is_drawn_over_every_cameras_image(mocap_run):
+    out, result = mocap_run
+    summary = rerun.chunk.RrdReader(str(out / "run.rrd")).stream().collect().summary()
+    for cam in result.output("source", "sequence").rig.names:
+        base = f"/source/sequence/cameras/{cam}/image"
+        for entity in (f"{base} ", f"{base}/tracked/parts ", f"{base}/tracked/skeleton ", f"{base}/tracked/joints "):
+            assert entity in summary, entity
+    assert "/views/overlay/parts " in summary and "/evaluate/metrics/joint_angle/left_knee/estimate " in summary
+    assert "/track/poses/limb_error/left_hip " in summary
+    assert result.output("views", "metrics").scalars["silhouette_share_min"] > 0.8
 
 
 def test_missing_model_file_is_a_clear_error(registry, tmp_path):

@@ -167,6 +167,7 @@ class _Session:
                 self.record_iteration,
                 self.make_stage,
                 self.pipeline.info.seed,
+                {port: f"{src}.{out}" for port, (src, out) in node.inputs.items()},
             )
             result = _run_stage(node, ctx, inputs, self.executor, self.recorder)
             self.log(f"  done in {result.wall_s:.2f} s (peak {result.peak_mb:.0f} MB)")

@@ -74,8 +74,11 @@ class Context:
         iteration_fn: Callable[[str, int, dict[str, Artifact | None]], None],
         make_stage: Callable[[str, Slot], Stage],
         seed: int = 0,
+        wiring: dict[str, str] | None = None,
     ) -> None:
         self.node = node
+        #: each wired input port's source, ``node.port``: also the entity of its drawing in run.rrd
+        self.wiring = dict(wiring or {})
         self.artifact_dir = artifact_dir
         self._map = map_fn
         self._progress = progress_fn

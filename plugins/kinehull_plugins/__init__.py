@@ -86,6 +86,9 @@ def kinehull_register_stages(register):  # type: ignore[no-untyped-def]
 
     for stage in (ModelFromFile, HierarchicalTracker, AllAtOnceTracker, MocapEvaluator, PosesJson, PosesBvh, PosesTrc):
         register(stage)
+    from kinehull_plugins.evaluation.mocap_views import MocapViews
+
+    register(MocapViews)
 
 
 @hookimpl

@@ -10,6 +10,7 @@ from kinehull.artifacts.joints import Joint, Joints
 from kinehull.artifacts.mesh import Mesh, MeshSequence
 from kinehull.artifacts.motion import RigidMotions
 from kinehull.artifacts.points import SurfacePoints
+from kinehull.artifacts.pose_overlay import PoseOverlay
 from kinehull.artifacts.poses import Poses
 from kinehull.artifacts.rig import CameraRig
 from kinehull.artifacts.segmentation import Segmentation
@@ -33,6 +34,7 @@ __all__ = [
     "Metrics",
     "ModelFileError",
     "MultiViewSequence",
+    "PoseOverlay",
     "Poses",
     "Record",
     "RigidMotions",

@@ -33,7 +33,8 @@ MODEL_JSON, MODEL_NPZ = "model.json", "model.npz"
 RESIDUAL_WARN_MM = 20.0
 #: ``check()`` warns about a part with fewer surface points than this.
 MIN_PART_POINTS = 20
-_PART_COLORS = np.array(
+#: A colour per part index (the body model's 9 parts; the tracked model over the images uses them too).
+PART_COLORS = np.array(
     [[200, 200, 200], [230, 80, 60], [240, 150, 60], [60, 130, 230], [60, 200, 230], [80, 190, 90], [170, 230, 90],
      [170, 90, 210], [230, 120, 200]],
     np.uint8,
@@ -178,7 +179,7 @@ class BodyModel(Artifact):
             rec.log(f"{path}/parts/{name}", rr.Points3D(x, colors=c.astype(np.uint8), radii=0.004))
         if world:
             by_part = np.concatenate(
-                [np.repeat(_PART_COLORS[p % len(_PART_COLORS)][None], len(x), 0) for p, x in enumerate(world)]
+                [np.repeat(PART_COLORS[p % len(PART_COLORS)][None], len(x), 0) for p, x in enumerate(world)]
             )
             rec.log(f"{path}/by_part", rr.Points3D(np.concatenate(world), colors=by_part, radii=0.004))
         T = self.tree.forward(self.reference_pose)

@@ -78,6 +78,15 @@ class Poses(Artifact):
         T = self.part_poses[:, leaves]
         return leaves, np.einsum("fpij,pj->fpi", T[..., :3, :3], self.ends[leaves]) + T[..., :3, 3]
 
+    def bone_segments(self) -> np.ndarray:
+        """(F, B, 2, 3) the skeleton's bones in the world: each joint's parent origin to its child's
+        origin, then each leaf part's origin to its tip."""
+        origins = self.part_poses[..., :3, 3]  # (F, P, 3)
+        leaves, tips = self.end_positions()
+        starts = origins[:, [*self.tree.parents, *leaves]]
+        ends = np.concatenate([origins[:, list(self.tree.children)], tips], axis=1)
+        return np.stack([starts, ends], axis=2)
+
     # --- records -----------------------------------------------------------------------------------
     def to_records(self) -> Iterator[Record]:
         meta = {
@@ -149,18 +158,12 @@ class Poses(Artifact):
     def log_rerun(self, rec: rr.RecordingStream, path: str) -> None:
         """Per frame the skeleton (one strip per joint, parent origin to child origin, and each leaf
         to its tip) and the joints; per limb its fit error as a time series."""
-        T = self.part_poses
-        origins = T[..., :3, 3]  # (F, P, 3)
-        leaves, tips = self.end_positions()
+        bones = self.bone_segments()
+        joints = self.joint_positions
         for k in range(len(self)):
             rec.set_time("frame", sequence=k)
-            strips = [[origins[k, p], origins[k, c]] for p, c in zip(self.tree.parents, self.tree.children)]
-            strips += [[origins[k, p], tips[k, i]] for i, p in enumerate(leaves)]
-            rec.log(f"{path}/skeleton", rr.LineStrips3D(np.array(strips), radii=0.006))
-            rec.log(
-                f"{path}/joints",
-                rr.Points3D(origins[k, list(self.tree.children)], radii=0.015, labels=list(self.tree.joint_names)),
-            )
+            rec.log(f"{path}/skeleton", rr.LineStrips3D(bones[k], radii=0.006))
+            rec.log(f"{path}/joints", rr.Points3D(joints[k], radii=0.015, labels=list(self.tree.joint_names)))
             for i, name in enumerate(self.limb_names):
                 if np.isfinite(self.limb_error[k, i]):
                     rec.log(f"{path}/limb_error/{name}", rr.Scalars(float(self.limb_error[k, i])))

@@ -234,11 +234,7 @@ class MultiViewSequence(Artifact):
         return out
 
     def log_rerun(self, rec: rr.RecordingStream, path: str) -> None:
-        # The cameras' pinholes are those of the viewer's images (scaled intrinsics).
-        preview_rig = CameraRig(
-            tuple(_scaled(cam, *preview_size(cam.width, cam.height)[1]) for cam in self.rig.cameras)
-        )
-        preview_rig.log_rerun(rec, f"{path}/cameras")
+        preview_rig(self.rig).log_rerun(rec, f"{path}/cameras")
         bases = [f"{path}/cameras/{cam.name}" for cam in self.rig.cameras]
         for base in bases:
             rec.log(f"{base}/image/silhouette", rr.LineStrips2D.from_fields(colors=[255, 64, 64]), static=True)
@@ -295,6 +291,12 @@ def _fit(image: np.ndarray, mask: np.ndarray, size: tuple[int, int]) -> tuple[np
     if mask.shape[::-1] != size:
         mask = cv2.resize(mask.astype(np.uint8) * 255, size, interpolation=cv2.INTER_AREA) > 127
     return image, mask
+
+
+def preview_rig(rig: CameraRig) -> CameraRig:
+    """``rig`` as the viewer's images have it (each camera's intrinsics scaled to ``preview_size``):
+    the pinholes ``log_rerun`` draws, and what anything drawn over those images projects with."""
+    return CameraRig(tuple(_scaled(cam, *preview_size(cam.width, cam.height)[1]) for cam in rig.cameras))
 
 
 def _scaled(cam: Camera, width: int, height: int) -> Camera:

@@ -3,19 +3,30 @@
 from __future__ import annotations
 
 import numpy as np
+from pydantic import Field
 
 from kinehull.artifacts import GroundTruth, Metrics, Poses
-from kinehull.stage import Context, NoParams, Port, Stage, StageError
+from kinehull.stage import Context, Params, Port, Stage, StageError
+from kinehull_plugins.evaluation.angle_plots import JointAngles, joint_angles, plot_joint_angles
 from kinehull_plugins.evaluation.plugin import studio_truth
 from kinehull_plugins.tracker.accuracy import pose_accuracy
 
 
+class MocapEvalParams(Params):
+    plot: str = Field(
+        "joint_angles.png",
+        description="PNG of every joint's angle, estimate against truth, in the run's artifacts/ (the paper's "
+        "Fig. 8; written when there is ground truth); '' for none",
+    )
+
+
 class MocapEvaluator(Stage):
-    """Joint position error (mm) and joint angle error (deg) per joint and frame against the studio's truth."""
+    """Joint position error (mm) and joint angle error (deg) per joint and frame against the studio's
+    truth; the joint-angle curves of both (arrays, drawn in rerun, and a PNG)."""
 
     kind = "evaluator"
     name = "mocap"
-    Params = NoParams
+    Params = MocapEvalParams
     inputs = {
         "poses": Port(Poses),
         "ground_truth": Port(GroundTruth, "without it only the fit errors are reported", optional=True),
@@ -37,12 +48,23 @@ class MocapEvaluator(Stage):
         per_joint = {f"{n}_position_mm": float(v) for n, v in zip(acc.joint_names, acc.position_mean_mm)}
         per_joint |= {f"{n}_angle_rmse_deg": float(v) for n, v in zip(acc.joint_names, acc.angle_rmse_deg)}
         arrays = {"position_mm": acc.position_mm, "angle_deg": acc.angle_deg, "limb_error": poses.limb_error}
+        estimate, true = joint_angles(poses.tree, poses.params), joint_angles(truth.tree, truth.joint_params)
+        arrays |= angle_curves(estimate, "estimate") | angle_curves(true, "truth")
+        plot: str = self.params.plot  # type: ignore[attr-defined]
+        if plot:
+            plot_joint_angles(estimate, true, ctx.artifact_dir / plot, acc.angle_rmse_deg, poses.fps)
         meta = {
             "scalars": acc.scalars() | per_joint | fit,
             "joint_names": list(acc.joint_names),
             "table": accuracy_table(acc.joint_names, acc.position_mean_mm, acc.angle_rmse_deg),
         }
         return {"metrics": Metrics(meta, arrays)}
+
+
+def angle_curves(angles: JointAngles, which: str) -> dict[str, np.ndarray]:
+    """Per joint its (F,) angle curve, named ``joint_angle/<joint>/<which>``: Metrics draws each as a
+    time series, so a joint's estimate and truth share one plot in rerun."""
+    return {f"joint_angle/{n}/{which}": angles.angle_deg[:, j] for j, n in enumerate(angles.joint_names)}
 
 
 def accuracy_table(names: tuple[str, ...] | list[str], position_mm: np.ndarray, angle_deg: np.ndarray) -> str:

@@ -1,0 +1,118 @@
+"""Tracker accuracy under the issue's other settings: noisy captures and 640x480, both methods.
+
+    .venv/bin/python benchmarks/bench_tracker_settings.py --quick
+    .venv/bin/python benchmarks/bench_tracker_settings.py --clips cmu_01_01 --frames 20 --settings noisy-320 clean-640
+
+The captures and the model are ``bench_tracker``'s (studio renderings of the CMU clips, 8 cameras,
+the subject's true surface as the model, frame 0 from the true pose), so a row differs from that
+benchmark's noise-free 320x240 row only by its setting. Settings: ``clean-320``, ``noisy-320``,
+``clean-640``, ``noisy-640`` (noisy: ``bench_tracker.NOISY``). Per clip, setting and method:
+joint position error (mm; mean over frames and joints, the worst joint's mean, the largest single
+error), angle RMSE (deg; ball joints as the geodesic angle, hinges as the hinge angle), the
+median seconds per frame. Timing rows: hierarchical per frame at each setting, anchored to
+all-at-once on the same capture (the two interleaved).
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+from bench_tracker import CLIPS, METHODS, NOISY, capture  # benchmarks/ is on the path (script or run_all)
+
+from kinehull_plugins.tracker.accuracy import pose_accuracy
+from kinehull_plugins.tracker.model import studio_model
+from kinehull_plugins.tracker.track import TrackOptions, track
+
+SETTINGS = {"clean-320": (320, False), "noisy-320": (320, True), "clean-640": (640, False), "noisy-640": (640, True)}
+
+
+def run(clips: list[str], frames: int, settings: list[str], methods: tuple[str, ...] = METHODS) -> list[dict]:
+    """One row per clip, setting and method (see the module doc)."""
+    by_name = {c.removesuffix(".bvh"): (c, start, sfps) for c, start, sfps in CLIPS}
+    table = []
+    for name in clips:
+        clip, start, sfps = by_name[name]
+        for setting in settings:
+            width, noisy = SETTINGS[setting]
+            cap, views = capture(clip, start, sfps, frames, width, NOISY if noisy else None)
+            model = studio_model(cap.subject, 400, light=cap.spec.light)
+            for method in methods:
+                res = track(model, views, cap.poses[0], TrackOptions(method=method))
+                s = pose_accuracy(model.tree, res.poses, cap.subject.tree, cap.poses).scalars()
+                table.append(
+                    {
+                        "clip": name,
+                        "setting": setting,
+                        "method": method,
+                        "frames": len(cap),
+                        "joint mm mean": s["joint_position_mean_mm"],
+                        "worst joint mm": s["joint_position_worst_joint_mm"],
+                        "max mm": s["joint_position_max_mm"],
+                        "ball deg": s["ball_joint_angle_rmse_deg"],
+                        "hinge deg": s["hinge_angle_rmse_deg"],
+                        "s/frame": float(np.median(res.seconds[1:])),
+                    }
+                )
+                print(_line(table[-1]), flush=True)
+    return table
+
+
+def timing_rows(table: list[dict]) -> list[dict]:
+    """Hierarchical per frame against all-at-once, per clip and setting."""
+    out = []
+    for row in table:
+        if row["method"] != "hierarchical":
+            continue
+        same = [r for r in table if (r["clip"], r["setting"]) == (row["clip"], row["setting"])]
+        anchor = next((r for r in same if r["method"] == "all-at-once"), None)
+        if anchor is None:
+            continue
+        width = SETTINGS[row["setting"]][0]
+        out.append(
+            {
+                "stage": "tracker/hierarchical",
+                "size": f"{row['clip']} {row['setting']}, 8x{width}x{width * 3 // 4}, per frame",
+                "time_s": row["s/frame"],
+                "anchor": "tracker/all-at-once",
+                "anchor_time_s": anchor["s/frame"],
+                "ratio": anchor["s/frame"] / row["s/frame"],
+            }
+        )
+    return out
+
+
+def rows(quick: bool) -> list[dict]:
+    frames = 6 if quick else 20
+    return timing_rows(run(["cmu_01_01"], frames, ["noisy-320", "clean-640"]))
+
+
+def _fmt(v: object) -> str:
+    return f"{v:.3g}" if isinstance(v, float) else str(v)
+
+
+def _line(row: dict) -> str:
+    return "| " + " | ".join(_fmt(v) for v in row.values()) + " |"
+
+
+if __name__ == "__main__":
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--quick", action="store_true", help="6 frames of CMU 01_01, noisy-320 and clean-640")
+    ap.add_argument("--clips", nargs="+", default=[c.removesuffix(".bvh") for c, _, _ in CLIPS])
+    ap.add_argument("--frames", type=int, default=20)
+    ap.add_argument("--settings", nargs="+", default=list(SETTINGS), choices=list(SETTINGS))
+    ap.add_argument("--methods", nargs="+", default=list(METHODS), choices=list(METHODS))
+    args = ap.parse_args()
+    t0 = time.perf_counter()
+    if args.quick:
+        args.clips, args.frames, args.settings = ["cmu_01_01"], 6, ["noisy-320", "clean-640"]
+    table = run(args.clips, args.frames, args.settings, tuple(args.methods))
+    print("\n| " + " | ".join(table[0]) + " |")
+    print("|" + "---|" * len(table[0]))
+    for row in table:
+        print(_line(row))
+    print()
+    for row in timing_rows(table):
+        print(", ".join(f"{k}={_fmt(v)}" for k, v in row.items()))
+    print(f"total {time.perf_counter() - t0:.0f} s")
