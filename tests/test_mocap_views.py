@@ -170,3 +170,17 @@ def test_a_limb_swung_away_from_its_pose_leaves_the_silhouettes(human, tmp_path)
     assert good["silhouette_share_right_shoulder"] > 0.85 and good["silhouette_share_min"] > 0.8
     assert bad["silhouette_share_right_shoulder"] < 0.5
     assert bad["silhouette_share_left_hip"] == good["silhouette_share_left_hip"]
+
+
+def test_recoveries_mark_their_limbs_joints(human, tmp_path):
+    from kinehull_plugins.evaluation.mocap import recovered_joints
+
+    P = clip(human, 4)
+    ends = np.full((9, 3), np.nan)
+    limbs = ("torso", "left_shoulder", "right_hip")
+    poses = Poses(
+        human.tree, tuple("abcd"), P, limbs, np.ones((4, 3)), 30.0, ends, recoveries=((1, "right_hip"), (2, "torso"))
+    )
+    assert recovered_joints(poses) == [(1, "right_hip"), (1, "right_knee")]
+    a = joint_angles(human.tree, P)
+    assert png_size(plot_joint_angles(a, a, tmp_path / "a.png", marks=recovered_joints(poses)))[0] > 800

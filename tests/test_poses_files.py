@@ -78,6 +78,31 @@ def test_poses_draw_skeleton_and_error_series(poses, tmp_path):
     assert "LineStrips3D" in summary and "Points3D" in summary and "Scalars" in summary
 
 
+def test_recoveries_are_marked_in_the_recording(poses, tmp_path):
+    rec = rr.RecordingStream("test")
+    rec.save(str(tmp_path / "p.rrd"))
+    marked = dataclasses.replace(poses, recoveries=((1, "right_hip"), (3, "right_hip"), (3, "left_shoulder")))
+    marked.log_rerun(rec, "p")
+    rec.flush()
+    rec.disconnect()
+    logs, marks = [], {}
+    for chunk in rerun.chunk.RrdReader(str(tmp_path / "p.rrd")).stream().collect().stream():
+        entity = chunk.entity_path
+        if entity == "/p/recoveries" or (entity.startswith("/p/recovered/") and not chunk.is_static):
+            batch = chunk.to_record_batch()
+            column = "TextLog:text" if entity == "/p/recoveries" else "Scalars:scalars"
+            rows = list(zip(batch.column("frame").to_pylist(), batch.column(column).to_pylist()))
+            (logs if column == "TextLog:text" else marks.setdefault(chunk.entity_path, [])).extend(rows)
+    assert sorted(logs) == [
+        (1, ["frame 000001: right_hip re-acquired"]),
+        (3, ["frame 000003: left_shoulder re-acquired"]),
+        (3, ["frame 000003: right_hip re-acquired"]),
+    ]
+    hip = poses.limb_names.index("right_hip")
+    assert marks["/p/recovered/right_hip"] == [(1, [poses.limb_error[1, hip]]), (3, [poses.limb_error[3, hip]])]
+    assert set(marks) == {"/p/recovered/right_hip", "/p/recovered/left_shoulder"}
+
+
 def test_bvh_read_back_by_the_studio_parser(poses, tmp_path):
     path = write_bvh(tmp_path / "poses.bvh", poses.tree, poses.params, poses.fps, poses.ends)
     clip = parse_bvh(path)

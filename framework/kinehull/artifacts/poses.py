@@ -168,7 +168,18 @@ class Poses(Artifact):
 
     def log_rerun(self, rec: rr.RecordingStream, path: str) -> None:
         """Per frame the skeleton (one strip per joint, parent origin to child origin, and each leaf
-        to its tip) and the joints; per limb its fit error as a time series."""
+        to its tip) and the joints; per limb its fit error as a time series; each recovery a
+        warning in the ``recoveries`` log and a cross on its limb's error series
+        (``recovered/<limb>``, beside ``limb_error/<limb>``)."""
+        for limb in sorted({limb for _, limb in self.recoveries}):
+            style = rr.SeriesPoints(colors=[255, 60, 60], markers="cross", marker_sizes=6.0, names=f"{limb} recovered")
+            rec.log(f"{path}/recovered/{limb}", style, static=True)
+        for k, limb in self.recoveries:
+            rec.set_time("frame", sequence=k)
+            rec.log(f"{path}/recoveries", rr.TextLog(f"frame {self.frame_names[k]}: {limb} re-acquired", level="WARN"))
+            error = self.limb_error[k, self.limb_names.index(limb)]
+            if np.isfinite(error):
+                rec.log(f"{path}/recovered/{limb}", rr.Scalars(float(error)))
         bones = self.bone_segments()
         joints = self.joint_positions
         for k in range(len(self)):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -37,11 +38,18 @@ def joint_angles(tree: KinematicTree, poses: np.ndarray) -> JointAngles:
 
 
 def plot_joint_angles(
-    estimate: JointAngles, truth: JointAngles, path: Path, rmse_deg: np.ndarray | None = None, fps: float | None = None
+    estimate: JointAngles,
+    truth: JointAngles,
+    path: Path,
+    rmse_deg: np.ndarray | None = None,
+    fps: float | None = None,
+    marks: Sequence[tuple[int, str]] = (),
 ) -> Path:
     """One panel per joint, the estimate (solid) over the truth (dashed) against the frame (or the
     time, given ``fps``); ball joints also show their three rotation-vector components, thin.
-    rmse_deg (J,): each joint's angle error, put in its panel's title. Writes and returns ``path``."""
+    rmse_deg (J,): each joint's angle error, put in its panel's title. marks: (frame index, joint)
+    pairs drawn as a vertical line in that joint's panel (the tracker's recoveries). Writes and
+    returns ``path``."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -63,6 +71,8 @@ def plot_joint_angles(
                 label = f"r{'xyz'[c]} (truth dotted)"
                 ax.plot(x, truth.components_deg[:, j, c], ":", color=colour, lw=0.8)
                 ax.plot(x, estimate.components_deg[:, j, c], color=colour, lw=0.8, alpha=0.8, label=label)
+        for k in sorted({k for k, joint in marks if joint == estimate.joint_names[j]}):
+            ax.axvline(x[k], color="tab:orange", lw=1.0, ls="-.", label="recovered")
         kind = "hinge angle" if estimate.is_hinge[j] else "geodesic angle"
         title = f"{estimate.joint_names[j]}: {kind}" + (f", RMSE {rmse_deg[j]:.2f}" if rmse_deg is not None else "")
         ax.set_title(title, fontsize=9)
@@ -72,12 +82,12 @@ def plot_joint_angles(
         ax.set_xlabel("time (s)" if fps else "frame", fontsize=8)
     for ax in axes[:, 0]:
         ax.set_ylabel("degrees", fontsize=8)
-    handles, labels = [], []
-    for ax in axes.flat:  # one legend: a ball joint's panel has every kind of line
-        h, lab = ax.get_legend_handles_labels()
-        if len(h) > len(handles):
-            handles, labels = h, lab
-    fig.legend(handles, labels, loc="lower center", ncol=len(labels), fontsize=7, frameon=False)
+    legend: dict[str, object] = {}  # every kind of line once (a ball joint's panel has most)
+    for ax in axes.flat:
+        for h, lab in zip(*ax.get_legend_handles_labels()):
+            legend.setdefault(lab, h)
+    labels = list(legend)
+    fig.legend([legend[lab] for lab in labels], labels, loc="lower center", ncol=len(labels), fontsize=7, frameon=False)
     # Fixed margins, not tight_layout: that draws the figure once more (half the plot's time).
     fig.subplots_adjust(left=0.06, right=0.99, top=0.93, bottom=0.1 + 0.1 / rows, wspace=0.22, hspace=0.35)
     path.parent.mkdir(parents=True, exist_ok=True)

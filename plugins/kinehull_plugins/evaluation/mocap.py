@@ -52,13 +52,25 @@ class MocapEvaluator(Stage):
         arrays |= angle_curves(estimate, "estimate") | angle_curves(true, "truth")
         plot: str = self.params.plot  # type: ignore[attr-defined]
         if plot:
-            plot_joint_angles(estimate, true, ctx.artifact_dir / plot, acc.angle_rmse_deg, poses.fps)
+            marks = recovered_joints(poses)
+            plot_joint_angles(estimate, true, ctx.artifact_dir / plot, acc.angle_rmse_deg, poses.fps, marks)
         meta = {
             "scalars": acc.scalars() | per_joint | fit,
             "joint_names": list(acc.joint_names),
             "table": accuracy_table(acc.joint_names, acc.position_mean_mm, acc.angle_rmse_deg),
         }
         return {"metrics": Metrics(meta, arrays)}
+
+
+def recovered_joints(poses: Poses) -> list[tuple[int, str]]:
+    """(frame index, joint) for every joint of every limb the tracker re-acquired (a limb: the
+    joint on the torso, named after it, and those below it)."""
+    tree, out = poses.tree, []
+    for k, limb in poses.recoveries:
+        if limb in tree.joint_names:  # the torso is no joint: no angle to mark
+            below = tree.subtree(limb)
+            out += [(k, name) for name, child in zip(tree.joint_names, tree.children) if child in below]
+    return out
 
 
 def angle_curves(angles: JointAngles, which: str) -> dict[str, np.ndarray]:
