@@ -12,7 +12,7 @@ from scipy.spatial.transform import Rotation
 from kinehull.artifacts import CameraRig, PoseOverlay, Poses
 from kinehull.geometry.camera import Camera, look_at
 from kinehull.stage import Context
-from kinehull_plugins.evaluation.angle_plots import joint_angles, plot_joint_angles
+from kinehull_plugins.evaluation.angle_plots import joint_angles, plot_joint_angles, recovered_joints
 from kinehull_plugins.evaluation.mocap_views import MocapViews, silhouette_hits
 from kinehull_plugins.model.truth import true_body_model
 from kinehull_plugins.sources.studio import studio_outputs
@@ -173,14 +173,15 @@ def test_a_limb_swung_away_from_its_pose_leaves_the_silhouettes(human, tmp_path)
 
 
 def test_recoveries_mark_their_limbs_joints(human, tmp_path):
-    from kinehull_plugins.evaluation.mocap import recovered_joints
-
     P = clip(human, 4)
     ends = np.full((9, 3), np.nan)
     limbs = ("torso", "left_shoulder", "right_hip")
     poses = Poses(
         human.tree, tuple("abcd"), P, limbs, np.ones((4, 3)), 30.0, ends, recoveries=((1, "right_hip"), (2, "torso"))
     )
-    assert recovered_joints(poses) == [(1, "right_hip"), (1, "right_knee")]
+    assert recovered_joints(poses.tree, poses.recoveries) == [(1, "right_hip"), (1, "right_knee")]
     a = joint_angles(human.tree, P)
-    assert png_size(plot_joint_angles(a, a, tmp_path / "a.png", marks=recovered_joints(poses)))[0] > 800
+    assert (
+        png_size(plot_joint_angles(a, a, tmp_path / "a.png", marks=recovered_joints(poses.tree, poses.recoveries)))[0]
+        > 800
+    )

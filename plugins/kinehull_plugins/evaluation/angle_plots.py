@@ -37,6 +37,17 @@ def joint_angles(tree: KinematicTree, poses: np.ndarray) -> JointAngles:
     return JointAngles(tree.joint_names, tree.is_hinge, angle, comp)
 
 
+def recovered_joints(tree: KinematicTree, recoveries: Sequence[tuple[int, str]]) -> list[tuple[int, str]]:
+    """(frame index, joint) for every joint of every limb in ``recoveries`` ((frame index, limb):
+    a limb is named after its joint on the torso and holds the joints below it)."""
+    out = []
+    for k, limb in recoveries:
+        if limb in tree.joint_names:  # the torso is no joint: no angle to mark
+            below = tree.subtree(limb)
+            out += [(k, name) for name, child in zip(tree.joint_names, tree.children) if child in below]
+    return out
+
+
 def plot_joint_angles(
     estimate: JointAngles,
     truth: JointAngles,

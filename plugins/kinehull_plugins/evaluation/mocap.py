@@ -7,7 +7,7 @@ from pydantic import Field
 
 from kinehull.artifacts import GroundTruth, Metrics, Poses
 from kinehull.stage import Context, Params, Port, Stage, StageError
-from kinehull_plugins.evaluation.angle_plots import JointAngles, joint_angles, plot_joint_angles
+from kinehull_plugins.evaluation.angle_plots import JointAngles, joint_angles, plot_joint_angles, recovered_joints
 from kinehull_plugins.evaluation.plugin import studio_truth
 from kinehull_plugins.tracker.accuracy import pose_accuracy
 
@@ -52,7 +52,7 @@ class MocapEvaluator(Stage):
         arrays |= angle_curves(estimate, "estimate") | angle_curves(true, "truth")
         plot: str = self.params.plot  # type: ignore[attr-defined]
         if plot:
-            marks = recovered_joints(poses)
+            marks = recovered_joints(poses.tree, poses.recoveries)
             plot_joint_angles(estimate, true, ctx.artifact_dir / plot, acc.angle_rmse_deg, poses.fps, marks)
         meta = {
             "scalars": acc.scalars() | per_joint | fit,
@@ -60,17 +60,6 @@ class MocapEvaluator(Stage):
             "table": accuracy_table(acc.joint_names, acc.position_mean_mm, acc.angle_rmse_deg),
         }
         return {"metrics": Metrics(meta, arrays)}
-
-
-def recovered_joints(poses: Poses) -> list[tuple[int, str]]:
-    """(frame index, joint) for every joint of every limb the tracker re-acquired (a limb: the
-    joint on the torso, named after it, and those below it)."""
-    tree, out = poses.tree, []
-    for k, limb in poses.recoveries:
-        if limb in tree.joint_names:  # the torso is no joint: no angle to mark
-            below = tree.subtree(limb)
-            out += [(k, name) for name, child in zip(tree.joint_names, tree.children) if child in below]
-    return out
 
 
 def angle_curves(angles: JointAngles, which: str) -> dict[str, np.ndarray]:
