@@ -56,6 +56,7 @@ def run(clips: list[str], frames: int, settings: list[str], methods: tuple[str, 
                     }
                 )
                 print(_line(table[-1]), flush=True)
+            del cap, views, model  # before the next capture is built: two at 640x480 are ~9 GB
     return table
 
 

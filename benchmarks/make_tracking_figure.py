@@ -1,6 +1,6 @@
 """Render docs/images/tracking_joint_angles.png: the paper's Fig. 8 for one tracked studio clip.
 
-Usage: .venv/bin/python benchmarks/make_tracking_figure.py [--clip cmu_martial_acrnn_04] [--frames 40]
+Usage: .venv/bin/python benchmarks/make_tracking_figure.py [--clip cmu_01_01] [--frames 40]
     [--width 320] [--out docs/images/tracking_joint_angles.png]
 
 The clip is ``bench_tracker``'s capture (8 cameras, noise-free), tracked hierarchically from its
@@ -21,7 +21,7 @@ from kinehull_plugins.tracker.track import TrackOptions, track
 
 if __name__ == "__main__":
     ap = argparse.ArgumentParser()
-    ap.add_argument("--clip", default="cmu_martial_acrnn_04")
+    ap.add_argument("--clip", default="cmu_01_01")
     ap.add_argument("--frames", type=int, default=40)
     ap.add_argument("--width", type=int, default=320)
     ap.add_argument(

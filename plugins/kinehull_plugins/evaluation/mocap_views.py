@@ -16,7 +16,7 @@ from kinehull_plugins.tracker.groups import limbs
 
 class MocapViewsParams(Params):
     points_per_part: int = Field(
-        60, ge=1, description="evenly spread model points per part drawn and scored (the recording's size)"
+        30, ge=1, description="evenly spread model points per part drawn and scored (the recording's size)"
     )
 
 
