@@ -16,16 +16,35 @@ all-at-once on the same capture (the two interleaved).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import time
+from collections.abc import Sequence
 
 import numpy as np
 from bench_tracker import CLIPS, METHODS, NOISY, capture  # benchmarks/ is on the path (script or run_all)
 
+from kinehull_plugins.aligner.frames import FrameImages
+from kinehull_plugins.studio.capture import StudioCapture
 from kinehull_plugins.tracker.accuracy import pose_accuracy
 from kinehull_plugins.tracker.model import studio_model
 from kinehull_plugins.tracker.track import TrackOptions, track
 
 SETTINGS = {"clean-320": (320, False), "noisy-320": (320, True), "clean-640": (640, False), "noisy-640": (640, True)}
+
+
+class RenderedFrames(Sequence):
+    """``cap``'s frames as the tracker takes them, rendered when it reaches each (as
+    ``bench_tracker.capture`` renders them all): at 640x480, 40 frames' float images, distance
+    tables and pyramids held at once took 7-11 GB and were killed for memory on this machine."""
+
+    def __init__(self, cap: StudioCapture):
+        self.cap = cap
+
+    def __len__(self) -> int:
+        return len(self.cap)
+
+    def __getitem__(self, k):  # type: ignore[override]
+        return FrameImages(tuple(self.cap.cameras), *self.cap.render_frame(k)[:2], self.cap.frame_names[k])
 
 
 def run(clips: list[str], frames: int, settings: list[str], methods: tuple[str, ...] = METHODS) -> list[dict]:
@@ -36,7 +55,9 @@ def run(clips: list[str], frames: int, settings: list[str], methods: tuple[str, 
         clip, start, sfps = by_name[name]
         for setting in settings:
             width, noisy = SETTINGS[setting]
-            cap, views = capture(clip, start, sfps, frames, width, NOISY if noisy else None)
+            first, _ = capture(clip, start, sfps, 1, width, NOISY if noisy else None)
+            cap = StudioCapture(dataclasses.replace(first.spec, frames=frames))  # bench_tracker's capture
+            views = RenderedFrames(cap)
             model = studio_model(cap.subject, 400, light=cap.spec.light)
             for method in methods:
                 res = track(model, views, cap.poses[0], TrackOptions(method=method))
@@ -56,7 +77,6 @@ def run(clips: list[str], frames: int, settings: list[str], methods: tuple[str, 
                     }
                 )
                 print(_line(table[-1]), flush=True)
-            del cap, views, model  # before the next capture is built: two at 640x480 are ~9 GB
     return table
 
 
