@@ -23,6 +23,7 @@ from kinehull_plugins.aligner.frames import FrameImages
 
 from .groups import Group
 from .model import TrackModel
+from .problem import FitOptions
 from .solve import SolveOptions, fit_frame, group_errors
 
 
@@ -34,21 +35,28 @@ class RecoveryOptions:
     directions, twists, hinge_deg: the search grid (``limb_hypotheses``). refine: the best search
     hypotheses refined by LM. points_per_part: points per part the search projects.
     coverage_tol: hypotheses whose silhouette mismatch is within this share of the silhouettes'
-    pixels of the best one's count as equal, and the lowest fit error among them wins.
+    pixels of the best one's count as equal, and the lowest fit error among them wins;
+    error_slack: no hypothesis with a fit error above ``1 + error_slack`` times the tracked one's;
+    keep_margin: the tracked fit stays unless another beats its error by this share (``choose``).
     min_move: a chosen hypothesis is a recovery (reported) when some joint or tip of the limb moved
     this far (metres) from the tracked fit. enabled: False turns detection and recovery off."""
 
-    error_jump: float = 1.4
+    error_jump: float = 1.25
     history: int = 10
     search_width: int = 80
     directions: int = 48
     twists: int = 4
     hinge_deg: tuple[float, ...] = (-135.0, -90.0, -45.0, 0.0, 45.0, 90.0, 135.0)
     refine: int = 3
-    points_per_part: int = 60
+    points_per_part: int = 80
     coverage_tol: float = 0.01
+    error_slack: float = 0.25
+    keep_margin: float = 0.1
     min_move: float = 0.05
     enabled: bool = True
+
+
+DEFAULT_RECOVERY = RecoveryOptions()
 
 
 def coverage_level(frame: FrameImages, width: int) -> FrameImages:
@@ -61,14 +69,17 @@ def coverage_level(frame: FrameImages, width: int) -> FrameImages:
 class Coverage:
     """The silhouettes of one (coarse) frame against the model's projected points.
 
-    ``mismatch(X)`` counts, per hypothesis, the pixels where "some model point projects here"
-    differs from "inside the silhouette", over all cameras; points of the parts outside the limb
-    being searched are splatted once (``base``)."""
+    ``mismatch(X)`` counts, per hypothesis and over all cameras, the silhouette pixels no model
+    point projects next to (3x3: sparse points leave holes in a part's footprint, and the holes
+    would otherwise outweigh the pose) and the pixels model points hit more than a pixel outside
+    the silhouette; points of the parts outside the limb being searched are splatted once
+    (``base``)."""
 
     def __init__(self, frame: FrameImages, base_points: np.ndarray):
         """frame: the coarse level; base_points (M, 3) world points of the parts held fixed."""
         self.frame = frame
         self.base = self.splat(base_points[None])[0]
+        self.near = grow(frame.masks)
         self.total = int(frame.masks.sum())
 
     def splat(self, X: np.ndarray) -> np.ndarray:
@@ -90,8 +101,20 @@ class Coverage:
         out = np.empty(len(X), dtype=np.int64)
         for s in range(0, len(X), chunk):  # bounds the (chunk, C, h, w) splat's memory
             hit = self.splat(X[s : s + chunk]) | self.base
-            out[s : s + chunk] = (hit != self.frame.masks).sum(axis=(1, 2, 3))
+            uncovered = self.frame.masks & ~grow(hit)
+            out[s : s + chunk] = (uncovered | (hit & ~self.near)).sum(axis=(1, 2, 3))
         return out
+
+
+def grow(mask: np.ndarray) -> np.ndarray:
+    """(..., h, w) bool -> the same grown by one pixel (3x3 dilation of the last two axes)."""
+    rows = mask.copy()
+    rows[..., 1:, :] |= mask[..., :-1, :]
+    rows[..., :-1, :] |= mask[..., 1:, :]
+    out = rows.copy()
+    out[..., :, 1:] |= rows[..., :, :-1]
+    out[..., :, :-1] |= rows[..., :, 1:]
+    return out
 
 
 def segment_axes(model: TrackModel) -> np.ndarray:
@@ -184,17 +207,25 @@ def distinct_best(scores: np.ndarray, landmarks: np.ndarray, k: int, spacing: fl
     return taken
 
 
-def choose(mismatch: np.ndarray, error: np.ndarray, tol: float) -> int:
-    """The candidate to keep: among those within ``tol`` pixels of the least silhouette mismatch,
-    the one with the least fit error."""
-    near = np.flatnonzero(mismatch <= mismatch.min() + tol)
-    return int(near[np.argmin(error[near])])
+def choose(mismatch: np.ndarray, error: np.ndarray, tol: float, slack: float, margin: float) -> int:
+    """The candidate to keep, candidate 0 being the tracked fit (or the plain start): of those whose
+    fit error is at most ``1 + slack`` times candidate 0's, the ones within ``tol`` pixels of their
+    least silhouette mismatch, and of these the one with the least fit error; candidate 0 stays
+    if it is among them and the winner's error is not ``margin`` (a share) below its own.
+
+    Why the slack: a limb can lower the mismatch by moving into the silhouette another lost limb
+    left unexplained, at a much higher colour error; a re-acquired limb fits its colours too. Why
+    the margin: where the images barely fix a DOF (an arm's twist about itself) a hypothesis can
+    win by a hair and be far off."""
+    ok = np.flatnonzero(error <= (1 + slack) * error[0])
+    near = ok[mismatch[ok] <= mismatch[ok].min() + tol]
+    best = int(near[np.argmin(error[near])])
+    return 0 if 0 in near and error[best] > (1 - margin) * error[0] else best
 
 
-def is_suspect(error: float, history: list[float], jump: float) -> bool:
-    """A limb's error ``error`` against its recent accepted errors: more than ``jump`` times their
-    median (no verdict before 3 of them)."""
-    return len(history) >= 3 and error > jump * float(np.median(history))
+def suspicion(error: float, history: list[float]) -> float:
+    """A limb's error ``error`` over the median of its recent errors (0 before 3 of them)."""
+    return error / float(np.median(history)) if len(history) >= 3 else 0.0
 
 
 @dataclass(frozen=True)
@@ -209,6 +240,31 @@ class LimbFix:
     source: str
 
 
+class LimbScorer:
+    """Scores poses of one limb in one frame, the rest of the body held at ``pose``: silhouette
+    coverage on the coarse level (``Coverage``) and the limb's fit error; ``best`` applies
+    ``choose``."""
+
+    def __init__(self, model: TrackModel, frame: FrameImages, pose: np.ndarray, group: Group, options: RecoveryOptions):
+        self.model, self.frame, self.group, self.options = model, frame, group, options
+        others = np.setdiff1d(np.arange(len(model.tree.part_names)), group.parts)
+        self.limb_points = subsample(model, group.parts, options.points_per_part)
+        base = place(model, pose, subsample(model, others, options.points_per_part))[0]
+        self.coverage = Coverage(coverage_level(frame, options.search_width), base)
+
+    def mismatch(self, poses: np.ndarray) -> np.ndarray:
+        """(H,) silhouette mismatch (pixels) of the limb at each of poses (H, n_dof)."""
+        return self.coverage.mismatch(place(self.model, poses, self.limb_points))
+
+    def best(self, poses: np.ndarray, fit: FitOptions) -> tuple[int, np.ndarray]:
+        """The index ``choose`` keeps of poses (K, n_dof), poses[0] the reference candidate, and the
+        (K,) fit errors."""
+        err = np.array([group_errors(self.model, self.frame, p, [self.group], fit)[0] for p in poses])
+        tol = self.options.coverage_tol * self.coverage.total
+        o = self.options
+        return choose(self.mismatch(poses), err, tol, o.error_slack, o.keep_margin), err
+
+
 def recover_limb(
     model: TrackModel,
     frame: FrameImages,
@@ -216,25 +272,21 @@ def recover_limb(
     previous: np.ndarray | None,
     group: Group,
     solve: SolveOptions,
-    options: RecoveryOptions = RecoveryOptions(),
+    options: RecoveryOptions = DEFAULT_RECOVERY,
 ) -> LimbFix:
     """Re-acquire ``group`` in ``frame``: the tracked pose (n_dof,) against an LM fit from the
     previous frame's limb (``previous``, or None) and from the ``refine`` best search hypotheses,
     kept by ``choose``."""
-    coarse = coverage_level(frame, options.search_width)
-    others = np.setdiff1d(np.arange(len(model.tree.part_names)), group.parts)
-    limb_pts = subsample(model, group.parts, options.points_per_part)
-    coverage = Coverage(coarse, place(model, tracked, subsample(model, others, options.points_per_part))[0])
+    scorer = LimbScorer(model, frame, tracked, group, options)
     grid = limb_hypotheses(model, group, tracked, options)
-    scores = coverage.mismatch(place(model, grid, limb_pts))
-    best = distinct_best(scores, limb_landmarks(model, group, grid), options.refine, 2 * options.min_move)
+    best = distinct_best(
+        scorer.mismatch(grid), limb_landmarks(model, group, grid), options.refine, 2 * options.min_move
+    )
     starts = [("previous", _with_limb(tracked, previous, group))] if previous is not None else []
     starts += [("search", grid[i]) for i in best]
     candidates = [("tracked", tracked)] + [(s, fit_frame(model, frame, p, [group], solve).pose) for s, p in starts]
     poses = np.stack([p for _, p in candidates])
-    mism = coverage.mismatch(place(model, poses, limb_pts))
-    err = np.array([group_errors(model, frame, p, [group], solve.fit)[0] for p in poses])
-    i = choose(mism, err, options.coverage_tol * coverage.total)
+    i, err = scorer.best(poses, solve.fit)
     marks = limb_landmarks(model, group, poses[[0, i]])
     moved = float(np.linalg.norm(marks[1] - marks[0], axis=-1).max())
     return LimbFix(poses[i], float(err[i]), moved > options.min_move, candidates[i][0])
