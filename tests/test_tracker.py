@@ -49,6 +49,33 @@ def test_problem_jacobian_matches_finite_differences(scene):
     np.testing.assert_allclose(J[-2:], num[-2:], atol=1e-6)  # the limit rows
 
 
+@pytest.mark.parametrize("compact", [True, False])
+def test_pose_rows_match_the_error_model(scene, compact):
+    """The compiled rows equal ``FrameError`` chained by ``KinematicTree.chain_gradients`` (the
+    aligner's numpy path), including points pushed off two images and behind no camera."""
+    from kinehull_plugins.aligner.error_model import FrameError, color_weights
+
+    cap, frames, model = scene
+    pose = cap.poses[2] + np.random.default_rng(3).normal(0, 0.05, 22)
+    pose[3] += 1.0  # the subject far to one side: some projections leave some images
+    dofs = np.array([0, 1, 2, 3, 4, 5, 9, 13])
+    prob = PoseProblem(model, frames[2], pose, dofs, np.arange(len(model)), FitOptions(), compact=compact)
+    r, J = prob.evaluate(prob.x0)
+    tree = model.tree
+    T = tree.forward(pose)
+    X = prob.place(pose, T)
+    w = np.zeros((len(X), 8))
+    w.ravel()[prob.sel_index >= 0] = prob.sel_weight
+    res = FrameError(frames[2], model.rgb, w, FitOptions().error, compact).residuals(X)
+    J_ref = tree.chain_gradients(pose, prob.part[res.point], X[res.point], res.grad, dofs, T)
+    off = frames[2].rig.project(X).uv
+    assert ((off < 0) | (off > frames[2].uv_max)).any(axis=1).sum() > 20  # pairs off the image: its extension
+    assert r.shape == res.r.shape and len(prob.sel_weight) > 300
+    np.testing.assert_allclose(r, res.r, rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(J, J_ref, rtol=1e-9, atol=1e-7 * np.abs(J_ref).max())
+    np.testing.assert_array_equal(prob.sel_weight, color_weights(X, w > 0, frames[2]).ravel()[prob.sel_index >= 0])
+
+
 @pytest.mark.parametrize("method", ["hierarchical", "all-at-once"])
 def test_fit_recovers_a_perturbed_pose(scene, method):
     cap, frames, model = scene
@@ -110,7 +137,7 @@ def test_auto_start_finds_position_and_heading():
 def test_capsule_occlusion():
     """A capsule of part 1 along x at the origin (radius 0.1) hides a point of part 0 behind it
     from a camera in front, not one beside it, and never a point of its own part."""
-    from kinehull_plugins.tracker.visibility import hidden_by_parts, part_capsules
+    from kinehull_plugins.tracker.visibility import hidden_by_parts, hidden_by_parts_reference, part_capsules
 
     ends = np.array([[[-1.0, 0, 0], [1.0, 0, 0]], [[-1.0, 0, 0], [1.0, 0, 0]]])
     radii = np.array([0.0, 0.1])
@@ -118,6 +145,13 @@ def test_capsule_occlusion():
     points = np.array([[0.3, 0.0, -1.0], [0.3, 0.5, -1.0], [0.3, 0.0, -1.0]])
     hidden = hidden_by_parts(points, np.array([0, 0, 1]), cam, ends, radii)
     assert hidden.tolist() == [True, False, False]
+    # the compiled test against its numpy form on random segments and capsules
+    rng = np.random.default_rng(0)
+    pts, cams = rng.normal(0, 1, (500, 3)), rng.normal(0, 3, (500, 3))
+    caps, rad, part = rng.normal(0, 1, (6, 2, 3)), rng.uniform(0.05, 0.5, 6), rng.integers(0, 6, 500)
+    caps[2, 1] = caps[2, 0]  # a sphere (zero-length axis)
+    fast = hidden_by_parts(pts, part, cams, caps, rad)
+    assert 0.1 < fast.mean() < 0.9 and np.array_equal(fast, hidden_by_parts_reference(pts, part, cams, caps, rad))
     # part_capsules: a cylinder's points give its axis and radius
     t = np.linspace(0, 2 * np.pi, 40, endpoint=False)
     z = np.repeat(np.linspace(0, 1, 20), 40)

@@ -246,17 +246,25 @@ class KinematicTree:
         point_jacobian(...))`` without its (m, 3, k) array: with ``u = X x g``, a rotation DOF
         gives ``g · (a x (X - c)) = u · a - g · (a x c)``, two (m, 3) x (3, k) products.
         """
-        axes, centres, trans = self.dof_screws(pose, T)
         dofs = np.arange(self.n_dof) if dofs is None else np.asarray(dofs, dtype=np.intp)
-        a, c = axes[dofs], np.where(trans[dofs, None], 0.0, centres[dofs])
+        rot, lin = self.chain_operands(pose, dofs, T)
         X, g = np.asarray(points, dtype=np.float64), np.asarray(grads, dtype=np.float64)
+        J = cross_rows(X, g) @ rot + g @ lin
+        J *= self.dof_parts[:, dofs].astype(np.float64)[np.asarray(parts, dtype=np.intp)]  # (P, k) gathered by row
+        return J
+
+    def chain_operands(
+        self, pose: np.ndarray, dofs: np.ndarray, T: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """rot, lin (3, k) contiguous: ``g · dX/dθ_k = (X x g) · rot[:, k] + g · lin[:, k]`` for a
+        point X on a part DOF k moves (``chain_gradients``; compiled loops take them as they are)."""
+        axes, centres, trans = self.dof_screws(pose, T)
+        a, c = axes[dofs], np.where(trans[dofs, None], 0.0, centres[dofs])
         u = np.where(trans[dofs], 0.0, 1.0)  # 1 for a rotation DOF; a translation's row is g · a
         # Contiguous (3, k) right operands: numpy multiplies (m, 3) by a transposed view ~50x slower.
         rot = np.ascontiguousarray((a * u[:, None]).T)
         lin = np.ascontiguousarray(((1 - u)[:, None] * a - u[:, None] * np.cross(a, c)).T)
-        J = cross_rows(X, g) @ rot + g @ lin
-        J *= self.dof_parts[:, dofs].astype(np.float64)[np.asarray(parts, dtype=np.intp)]  # (P, k) gathered by row
-        return J
+        return rot, lin
 
     def _check_poses(self, pose: np.ndarray) -> np.ndarray:
         poses = np.atleast_2d(np.asarray(pose, dtype=np.float64))

@@ -3,7 +3,9 @@
 The residual rows are the project's error model (``aligner.error_model.FrameError``: silhouette
 distance and colour, Eq. 1-2) of the selected model points placed by forward kinematics; the
 Jacobian chains the error model's d r / d X on the tree's d X / d θ
-(``KinematicTree.point_jacobian``). Optional soft joint limits add one row per limited DOF.
+(``KinematicTree.chain_gradients``). Both are computed together by one compiled loop
+(``kernels.pose_rows``, checked against ``FrameError`` and ``chain_gradients`` in the tests).
+Optional soft joint limits add one row per limited DOF.
 """
 
 from __future__ import annotations
@@ -12,10 +14,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from kinehull_plugins.aligner.error_model import DEFAULT_ALPHA, DEFAULT_TAU, ErrorOptions, FrameError, color_weights
+from kinehull_plugins.aligner.error_model import DEFAULT_ALPHA, DEFAULT_TAU, ErrorOptions, color_weights
 from kinehull_plugins.aligner.frames import FrameImages
 from kinehull_plugins.aligner.lm import robustify
 
+from .kernels import pose_rows
 from .model import TrackModel
 from .visibility import DEFAULT_FACING_DEG, facing_cameras, hidden_by_parts
 
@@ -80,6 +83,7 @@ class PoseProblem:
         self.points = np.asarray(points, dtype=np.intp)
         self.part = model.part[self.points]
         self.local = model.local[self.points]
+        self.moves = model.tree.dof_parts[:, self.dofs].astype(np.float64)  # (P, k): DOF k moves part p
         T0 = model.tree.forward(self.pose0)
         X, n = self.place(self.pose0, T0), self.normals(T0)
         centres = np.stack([c.center for c in frame.cameras])
@@ -88,9 +92,14 @@ class PoseProblem:
             pt, cam = np.nonzero(vis)
             hidden = hidden_by_parts(X[pt], self.part[pt], centres[cam], model.world_capsules(T0), model.capsules[1])
             vis[pt[hidden], cam[hidden]] = False
-        self.error = FrameError(
-            frame, model.rgb[self.points], color_weights(X, vis, frame, options.tau), options.error, compact
-        )
+        C = len(frame.cameras)
+        wt = color_weights(X, vis, frame, options.tau).ravel()
+        sel = np.flatnonzero(wt > 0) if options.use_color else np.zeros(0, np.intp)
+        self.sel_index = np.full(len(wt), -1, dtype=np.intp)  # pair -> its colour pair, for pose_rows
+        self.sel_index[sel] = np.arange(len(sel))
+        self.sel_weight, self.sel_color = wt[sel], model.rgb[self.points][sel // C]
+        self.compact = compact
+        self._n_rows = len(wt) + 3 * len(sel)
         lim = options.limits
         if lim is not None:
             keep = np.isin(lim.dof, self.dofs)
@@ -106,7 +115,7 @@ class PoseProblem:
     @property
     def n_rows(self) -> int:
         """Residuals counting the rows left out as 0 (what an RMS divides by)."""
-        return self.error.n_rows
+        return self._n_rows
 
     def pose(self, x: np.ndarray) -> np.ndarray:
         """(n_dof,) the full pose with ``pose[dofs] = x``."""
@@ -127,14 +136,20 @@ class PoseProblem:
     def evaluate(self, x: np.ndarray, jacobian: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
         """Plain (not robust) residuals at ``pose(x)`` and their (m, k) Jacobian d r / d x."""
         pose = self.pose(x)
-        T = self.model.tree.forward(pose)
+        tree, frame, opts = self.model.tree, self.frame, self.options
+        T = tree.forward(pose)
         X = self.place(pose, T)
-        res = self.error.residuals(X, jacobian)
-        r, J = res.r, None
         if jacobian:
-            assert res.grad is not None
-            pt = res.point
-            J = self.model.tree.chain_gradients(pose, self.part[pt], X[pt], res.grad, self.dofs, T)
+            rot, lin = tree.chain_operands(pose, self.dofs, T)
+        else:
+            rot = lin = np.zeros((3, 0))
+        rig = frame.rig
+        r, J_rows = pose_rows(
+            X, self.part, rig.R, rig.T, rig.K2, rig.pp, rig.dist, frame.distance, frame.images,
+            self.sel_index, self.sel_weight, self.sel_color, np.sqrt(opts.alpha), opts.tau, self.compact,
+            jacobian, rot, lin, self.moves,
+        )  # fmt: skip
+        J = J_rows if jacobian else None
         if len(self.lim_col):
             v = x[self.lim_col]
             over = np.maximum(v - self.lim_hi, 0.0) + np.minimum(v - self.lim_lo, 0.0)

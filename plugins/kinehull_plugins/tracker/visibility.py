@@ -14,6 +14,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from . import kernels
+
 DEFAULT_FACING_DEG = 75.0  # grazing views hold mixed colours; beyond this a pair's colour term is dropped
 
 
@@ -55,8 +57,19 @@ def hidden_by_parts(
     (K,) to the camera centre (K, 3) passes through the capsule (world ends (P, 2, 3), radii (P,))
     of another part.
 
-    No z-buffer: a closed-form segment-to-segment distance per (pair, capsule), K x P of them.
+    No z-buffer: a closed-form segment-to-segment distance per (pair, capsule), K x P of them, in a
+    compiled loop (``kernels.hidden_by_parts``; ``hidden_by_parts_reference`` is its numpy form).
     """
+    f = np.ascontiguousarray
+    return kernels.hidden_by_parts(
+        f(points, np.float64), f(part, np.intp), f(cameras, np.float64), f(ends, np.float64), f(radii, np.float64)
+    )
+
+
+def hidden_by_parts_reference(
+    points: np.ndarray, part: np.ndarray, cameras: np.ndarray, ends: np.ndarray, radii: np.ndarray
+) -> np.ndarray:
+    """``hidden_by_parts`` in numpy, (K, P) arrays at a time: the reference the tests compare with."""
     p0 = points[:, None, :]  # the ray from the point ...
     u = cameras[:, None, :] - p0  # ... to the camera, (K, 1, 3)
     q0 = ends[None, :, 0]  # capsule axes, (1, P, 3)

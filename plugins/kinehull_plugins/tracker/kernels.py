@@ -1,0 +1,218 @@
+"""Compiled inner loops of the tracker (numba, cached): the error model's rows with their pose
+Jacobian, and the capsule occlusion test.
+
+Why numba: the profile of the numpy tracker (docs/tracking.md, "Speed") spent 60% of a frame in the
+residual evaluations (``FrameError.residuals``, then ``KinematicTree.chain_gradients``: ~40 passes
+over (pair)-sized arrays, each allocating) and 20% in ``hidden_by_parts`` (a (pairs x parts x 3)
+temporary per solve). These loops do the same arithmetic once per element.
+
+``pose_rows`` is the error model of ``aligner.error_model.FrameError`` (silhouette distance and
+faded colour, Eq. 1-2, with its off-image extension and held colour weights) chained on the
+kinematic screws as ``KinematicTree.chain_gradients`` does; ``tests/test_tracker.py`` checks it
+against those two, row for row. Both stay the reference: ``FrameError`` is the aligner's own path.
+The lens model is always applied (zero coefficients for a pinhole camera are exact), as in
+``csp.kernels``: branch-free projection.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def _bilinear(table, c, u, v, H, W):
+    """Bilinear sample of a (C, H, W) table at (u, v) with the interpolant's d/du, d/dv
+    (``aligner.sampling.bilinear``: clamped, a clamped axis has derivative 0)."""
+    x = min(max(u, 0.0), W - 1.0)
+    y = min(max(v, 0.0), H - 1.0)
+    x0 = min(np.int64(x), W - 2)
+    y0 = min(np.int64(y), H - 2)
+    fx, fy = x - x0, y - y0
+    v00, v01 = table[c, y0, x0], table[c, y0, x0 + 1]
+    v10, v11 = table[c, y0 + 1, x0], table[c, y0 + 1, x0 + 1]
+    d_top, d_bottom = v01 - v00, v11 - v10
+    top = v00 + fx * d_top
+    bottom = v10 + fx * d_bottom
+    gx = d_top + fy * (d_bottom - d_top) if (u >= 0) & (u <= W - 1) else 0.0
+    gy = bottom - top if (v >= 0) & (v <= H - 1) else 0.0
+    return top + fy * (bottom - top), gx, gy
+
+
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def _bilinear_rgb(table, c, u, v, H, W, out, grad):
+    """``_bilinear`` of a (C, H, W, 3) table: values into out (3,), derivatives into grad (3, 2)."""
+    x = min(max(u, 0.0), W - 1.0)
+    y = min(max(v, 0.0), H - 1.0)
+    x0 = min(np.int64(x), W - 2)
+    y0 = min(np.int64(y), H - 2)
+    fx, fy = x - x0, y - y0
+    in_u = (u >= 0) & (u <= W - 1)
+    in_v = (v >= 0) & (v <= H - 1)
+    for k in range(3):
+        v00, v01 = table[c, y0, x0, k], table[c, y0, x0 + 1, k]
+        v10, v11 = table[c, y0 + 1, x0, k], table[c, y0 + 1, x0 + 1, k]
+        d_top, d_bottom = v01 - v00, v11 - v10
+        top = v00 + fx * d_top
+        bottom = v10 + fx * d_bottom
+        out[k] = top + fy * (bottom - top)
+        grad[k, 0] = d_top + fy * (d_bottom - d_top) if in_u else 0.0
+        grad[k, 1] = bottom - top if in_v else 0.0
+
+
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def _project(R, T, K2, pp, dist, c, X, duv):
+    """Pixel (u, v) of world point X (3,) in camera c, front (z > 0), and d u / d X, d v / d X into
+    duv (2, 3) (0 behind the camera, where (u, v) is (0, 0): ``FrameError``'s convention)."""
+    xc = R[c, 0, 0] * X[0] + R[c, 0, 1] * X[1] + R[c, 0, 2] * X[2] + T[c, 0]
+    yc = R[c, 1, 0] * X[0] + R[c, 1, 1] * X[1] + R[c, 1, 2] * X[2] + T[c, 1]
+    zc = R[c, 2, 0] * X[0] + R[c, 2, 1] * X[1] + R[c, 2, 2] * X[2] + T[c, 2]
+    front = zc > 1e-9
+    inv = 1.0 / zc if front else 1.0
+    x, y = xc * inv, yc * inv
+    k1, k2, p1, p2, k3 = dist[c, 0], dist[c, 1], dist[c, 2], dist[c, 3], dist[c, 4]
+    r2 = x * x + y * y
+    rad = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
+    xd = x * rad + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
+    yd = y * rad + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
+    a00, a01, a10, a11 = K2[c, 0, 0], K2[c, 0, 1], K2[c, 1, 0], K2[c, 1, 1]
+    u = a00 * xd + a01 * yd + pp[c, 0] if front else 0.0
+    v = a10 * xd + a11 * yd + pp[c, 1] if front else 0.0
+    drad = k1 + r2 * (2 * k2 + 3 * k3 * r2)
+    j00 = rad + 2 * x * x * drad + 2 * p1 * y + 6 * p2 * x
+    j01 = 2 * x * y * drad + 2 * p1 * x + 2 * p2 * y
+    j11 = rad + 2 * y * y * drad + 6 * p1 * y + 2 * p2 * x
+    s = inv if front else 0.0
+    for i in range(3):
+        dx = (R[c, 0, i] - x * R[c, 2, i]) * s
+        dy = (R[c, 1, i] - y * R[c, 2, i]) * s
+        ex, ey = j00 * dx + j01 * dy, j01 * dx + j11 * dy
+        duv[0, i] = a00 * ex + a01 * ey
+        duv[1, i] = a10 * ex + a11 * ey
+    return u, v, front
+
+
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def _chain(X, g, part, rot, lin, moves, J, row):
+    """J[row] = g . dX/dθ: ``(X x g) . rot_k + g . lin_k`` where the DOF moves the part."""
+    ux = X[1] * g[2] - X[2] * g[1]
+    uy = X[2] * g[0] - X[0] * g[2]
+    uz = X[0] * g[1] - X[1] * g[0]
+    for k in range(J.shape[1]):
+        J[row, k] = moves[part, k] * (
+            ux * rot[0, k] + uy * rot[1, k] + uz * rot[2, k] + g[0] * lin[0, k] + g[1] * lin[1, k] + g[2] * lin[2, k]
+        )
+
+
+@numba.njit(cache=True, error_model="numpy")
+def pose_rows(
+    X, part, R, T, K2, pp, dist, distance, images, sel_index, sel_weight, sel_color,
+    sa, tau, compact, jacobian, rot, lin, moves,
+):  # fmt: skip
+    """The error model's rows of N points at world positions X (N, 3) on parts ``part`` (N,), and
+    their Jacobian with respect to k pose DOF.
+
+    Cameras: R (C, 3, 3), T (C, 3), K2 (C, 2, 2), pp (C, 2), dist (C, 5) (``CameraArrays``).
+    distance (C, H, W), images (C, H, W, 3) float32: ``FrameImages``. sel_index (N*C,) intp: the
+    colour pair's index s in sel_weight (V,) / sel_color (V, 3), -1 for a pair without colour term.
+    sa: sqrt(alpha); tau: the fade width (px); compact: leave out silhouette rows with D = 0.
+    rot, lin (3, k) and moves (P, k): the DOF's screws (``KinematicTree.chain_gradients``).
+
+    Returns r (m,) and J (m, k) (0 columns unless ``jacobian``): the silhouette rows of the live
+    pairs in (point, camera) order, then R, G, B rows of each colour pair in sel order, as
+    ``FrameError.residuals``.
+    """
+    N, C = X.shape[0], R.shape[0]
+    H, W = distance.shape[1], distance.shape[2]
+    V = sel_weight.shape[0]
+    k = rot.shape[1] if jacobian else 0
+    cap = N * C
+    r = np.empty(cap + 3 * V)
+    J = np.empty((cap + 3 * V, k))
+    duv = np.empty((2, 3))
+    col = np.empty(3)
+    cgrad = np.empty((3, 2))
+    g = np.empty(3)
+    L = 0
+    for i in range(N):
+        for c in range(C):
+            u, v, front = _project(R, T, K2, pp, dist, c, X[i], duv)
+            D, gu, gv = _bilinear(distance, c, u, v, H, W)
+            # Beyond the image D grows with the distance to it, its gradient pointing back in.
+            ou = u - min(max(u, 0.0), W - 1.0)
+            ov = v - min(max(v, 0.0), H - 1.0)
+            on = np.sqrt(ou * ou + ov * ov)
+            D += on
+            if not front:
+                D, gu, gv = W + H, 0.0, 0.0
+            elif on > 0:
+                gu += ou / on
+                gv += ov / on
+            if D > 0 or not compact:
+                r[L] = sa * D
+                if jacobian:
+                    for a in range(3):
+                        g[a] = sa * (gu * duv[0, a] + gv * duv[1, a])
+                    _chain(X[i], g, part[i], rot, lin, moves, J, L)
+                L += 1
+            s = sel_index[i * C + c]
+            if s < 0:
+                continue
+            _bilinear_rgb(images, c, u, v, H, W, col, cgrad)
+            w = sel_weight[s] * np.exp(-((D / tau) ** 2))
+            fade = -2 * D / tau**2 * w if D > 0 else 0.0  # d w / d D: 0 inside, where D is flat
+            for ch in range(3):
+                diff = col[ch] - sel_color[s, ch]
+                row = cap + 3 * s + ch
+                r[row] = w * diff
+                if jacobian:
+                    eu = w * cgrad[ch, 0] + diff * fade * gu
+                    ev = w * cgrad[ch, 1] + diff * fade * gv
+                    for a in range(3):
+                        g[a] = eu * duv[0, a] + ev * duv[1, a]
+                    _chain(X[i], g, part[i], rot, lin, moves, J, row)
+    # The colour rows were written after the room for every silhouette row: close the gap.
+    for row in range(3 * V):
+        r[L + row] = r[cap + row]
+        for a in range(k):
+            J[L + row, a] = J[cap + row, a]
+    return r[: L + 3 * V], J[: L + 3 * V]
+
+
+@numba.njit(cache=True, error_model="numpy")
+def hidden_by_parts(points, part, cameras, ends, radii):
+    """(K,) bool for K (point, camera) pairs: the segment from the point (K, 3) of part ``part`` (K,)
+    to the camera centre (K, 3) passes through the capsule (world ends (P, 2, 3), radii (P,)) of
+    another part. A closed-form segment-to-segment distance per (pair, capsule), stopping at the
+    first capsule that hides the pair (``visibility.hidden_by_parts_reference``, the same formulas)."""
+    K, P = points.shape[0], ends.shape[0]
+    out = np.zeros(K, np.bool_)
+    for i in range(K):
+        for p in range(P):
+            if p == part[i]:
+                continue  # a part does not hide itself (the facing rule covers that)
+            a = b = c = d = e = 0.0
+            for x in range(3):
+                u = cameras[i, x] - points[i, x]
+                v = ends[p, 1, x] - ends[p, 0, x]
+                w = points[i, x] - ends[p, 0, x]
+                a += u * u
+                b += u * v
+                c += v * v
+                d += u * w
+                e += v * w
+            den = a * c - b * b
+            s = min(max((b * e - c * d) / den, 0.0), 1.0) if den > 1e-12 else 0.0
+            t = (b * s + e) / c if c > 1e-12 else 0.0
+            t_c = min(max(t, 0.0), 1.0)
+            if t != t_c:  # the nearest point on the axis is an end: re-project onto the ray
+                s = min(max((b * t_c - d) / a, 0.0), 1.0) if a > 1e-12 else 0.0
+            gap = 0.0
+            for x in range(3):
+                q0 = ends[p, 0, x]
+                q = points[i, x] - q0 + s * (cameras[i, x] - points[i, x]) - t_c * (ends[p, 1, x] - q0)
+                gap += q * q
+            if gap < radii[p] ** 2:
+                out[i] = True
+                break
+    return out
