@@ -53,7 +53,7 @@ def test_problem_jacobian_matches_finite_differences(scene):
 def test_pose_rows_match_the_error_model(scene, compact):
     """The compiled rows equal ``FrameError`` chained by ``KinematicTree.chain_gradients`` (the
     aligner's numpy path), including points pushed off two images and behind no camera."""
-    from kinehull_plugins.aligner.error_model import FrameError, color_weights
+    from kinehull_plugins.aligner.error_model import FrameError
 
     cap, frames, model = scene
     pose = cap.poses[2] + np.random.default_rng(3).normal(0, 0.05, 22)
@@ -73,7 +73,31 @@ def test_pose_rows_match_the_error_model(scene, compact):
     assert r.shape == res.r.shape and len(prob.sel_weight) > 300
     np.testing.assert_allclose(r, res.r, rtol=1e-9, atol=1e-9)
     np.testing.assert_allclose(J, J_ref, rtol=1e-9, atol=1e-7 * np.abs(J_ref).max())
-    np.testing.assert_array_equal(prob.sel_weight, color_weights(X, w > 0, frames[2]).ravel()[prob.sel_index >= 0])
+
+
+@pytest.mark.parametrize("occlusion", [True, False])
+def test_colour_weights_match_the_numpy_rules(scene, occlusion):
+    """The compiled colour weights of a solve equal the facing rule, the capsule test and the
+    error model's contour band (``color_weights``) applied one after the other in numpy."""
+    from kinehull_plugins.aligner.error_model import color_weights
+    from kinehull_plugins.tracker.visibility import facing_cameras, hidden_by_parts_reference
+
+    cap, frames, model = scene
+    pose, frame = cap.poses[1], frames[1]
+    prob = PoseProblem(model, frame, pose, np.arange(6), np.arange(len(model)), FitOptions(occlusion=occlusion))
+    w = np.zeros(len(model) * 8)
+    w[prob.sel_index >= 0] = prob.sel_weight
+    T = model.tree.forward(pose)
+    X, n = model.world(pose), model.world_normals(pose)
+    vis = facing_cameras(X, n, frame.centres)
+    if occlusion:
+        pt, cam = np.nonzero(vis)
+        hidden = hidden_by_parts_reference(
+            X[pt], model.part[pt], frame.centres[cam], model.world_capsules(T), model.capsules[1]
+        )
+        assert hidden.mean() > 0.05
+        vis[pt[hidden], cam[hidden]] = False
+    np.testing.assert_allclose(w, color_weights(X, vis, frame).ravel(), atol=1e-12)
 
 
 @pytest.mark.parametrize("method", ["hierarchical", "all-at-once"])

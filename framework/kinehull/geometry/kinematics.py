@@ -27,6 +27,21 @@ from scipy.spatial.transform import Rotation
 from kinehull.geometry.rigid import cross_rows, right_jacobian
 
 
+@dataclass(frozen=True)
+class _DofLayout:
+    """Index arrays of the pose derivative (``KinematicTree.dof_screws``): ball_dofs (1 + B, 3) the
+    root's rotation DOF, then each ball joint's; ball_parts (1 + B,) the part each rotates (the
+    root, the joints' children); hinge_dofs, hinge_parents (H,), hinge_axes (H, 3); dof_child
+    (n_dof - 6,) the child part of each joint DOF's joint."""
+
+    ball_dofs: np.ndarray
+    ball_parts: np.ndarray
+    hinge_dofs: np.ndarray
+    hinge_parents: np.ndarray
+    hinge_axes: np.ndarray
+    dof_child: np.ndarray
+
+
 @dataclass(frozen=True, eq=False)
 class KinematicTree:
     """part_names (P,), joint_names (J,) with parents listed before their children, parents and
@@ -68,16 +83,20 @@ class KinematicTree:
             object.__setattr__(self, name, tuple(getattr(self, name)))
 
     # --- the pose vector ---------------------------------------------------------------------------
-    @property
+    # Cached: forward kinematics and its derivative read these per call (the tracker, per residual
+    # evaluation), and the tree is immutable.
+    @cached_property
     def is_hinge(self) -> np.ndarray:
-        """(J,) bool."""
-        return np.isfinite(self.hinge_axes).all(axis=1)
+        """(J,) bool, read-only."""
+        out = np.isfinite(self.hinge_axes).all(axis=1)
+        out.setflags(write=False)
+        return out
 
-    @property
+    @cached_property
     def joint_dof(self) -> tuple[int, ...]:
         return tuple(1 if h else 3 for h in self.is_hinge)
 
-    @property
+    @cached_property
     def n_dof(self) -> int:
         return 6 + sum(self.joint_dof)
 
@@ -186,19 +205,30 @@ class KinematicTree:
         axes = np.zeros((self.n_dof, 3))
         centres = np.zeros((self.n_dof, 3))
         trans = np.zeros(self.n_dof, dtype=bool)
-        axes[0:3] = (T[0, :3, :3] @ right_jacobian(pose[0:3])).T
         centres[0:3] = pose[3:6]
         axes[3:6] = np.eye(3)
         trans[3:6] = True
-        slices = list(self.dof_slices().values())[2:]
-        for j, (sl, hinge) in enumerate(zip(slices, self.is_hinge)):
-            centre = T[self.children[j], :3, 3]
-            if hinge:
-                axes[sl] = T[self.parents[j], :3, :3] @ self.hinge_axes[j]
-            else:
-                axes[sl] = (T[self.children[j], :3, :3] @ right_jacobian(pose[sl])).T
-            centres[sl] = centre
+        lay = self._dof_layout
+        # One batch of right Jacobians: the root's rotation and every ball joint's.
+        Jr = right_jacobian(pose[lay.ball_dofs])  # (1 + B, 3, 3)
+        axes[lay.ball_dofs] = np.swapaxes(T[lay.ball_parts, :3, :3] @ Jr, 1, 2)
+        axes[lay.hinge_dofs] = np.einsum("hij,hj->hi", T[lay.hinge_parents, :3, :3], lay.hinge_axes)
+        centres[6:] = T[lay.dof_child, :3, 3]
         return axes, centres, trans
+
+    @cached_property
+    def _dof_layout(self) -> _DofLayout:
+        slices = list(self.dof_slices().values())[2:]
+        ball = [j for j in range(len(slices)) if not self.is_hinge[j]]
+        hinge = [j for j in range(len(slices)) if self.is_hinge[j]]
+        return _DofLayout(
+            ball_dofs=np.array([[0, 1, 2]] + [[slices[j].start + i for i in range(3)] for j in ball]),
+            ball_parts=np.array([0] + [self.children[j] for j in ball]),
+            hinge_dofs=np.array([slices[j].start for j in hinge], dtype=np.intp),
+            hinge_parents=np.array([self.parents[j] for j in hinge], dtype=np.intp),
+            hinge_axes=self.hinge_axes[hinge].reshape(-1, 3),
+            dof_child=np.repeat(np.array(self.children, dtype=np.intp), self.joint_dof),
+        )
 
     def point_jacobian(
         self,

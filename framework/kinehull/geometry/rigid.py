@@ -72,12 +72,16 @@ def rotvec_matrix(w: np.ndarray) -> np.ndarray:
 
 
 def right_jacobian(w: np.ndarray) -> np.ndarray:
-    """(3, 3) right Jacobian J_r(w) of SO(3): ``d(R(w) v)/dw = -R(w) [v]x J_r(w)``, exact at any ``w``."""
-    th = float(np.linalg.norm(w))
+    """(..., 3) -> (..., 3, 3) right Jacobians J_r(w) of SO(3): ``d(R(w) v)/dw = -R(w) [v]x J_r(w)``,
+    exact at any ``w`` (a batch at once: forward kinematics needs one per ball joint)."""
+    w = np.asarray(w, dtype=np.float64)
+    th = np.linalg.norm(w, axis=-1)[..., None, None]
     Wx = skew(w)
-    if th < 1e-6:
-        return np.eye(3) - 0.5 * Wx + Wx @ Wx / 6.0
-    return np.eye(3) - (1 - np.cos(th)) / th**2 * Wx + (th - np.sin(th)) / th**3 * (Wx @ Wx)
+    small = th < 1e-6  # the series' first terms, where the closed form loses precision
+    safe = np.where(small, 1.0, th)
+    a = np.where(small, 0.5, (1 - np.cos(safe)) / safe**2)
+    b = np.where(small, 1.0 / 6.0, (safe - np.sin(safe)) / safe**3)
+    return np.eye(3) - a * Wx + b * (Wx @ Wx)
 
 
 def cross_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:

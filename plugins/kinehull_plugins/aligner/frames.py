@@ -22,6 +22,7 @@ class FrameImages:
     distance: (C, H, W) float32 ``D``, pixels to the silhouette (0 inside).
     inside_distance: (C, H, W) float32 ``D_in``, pixels to the background (0 outside).
     rig: the cameras stacked for projection. uv_max: (2,) ``(W - 1, H - 1)``, the last pixel centre.
+    centres: (C, 3) the camera centres.
 
     ``D`` is cv2.distanceTransform (exact L2) of the mask's complement minus 0.5, clipped at 0:
     the distance to the nearest silhouette pixel's centre, less half a pixel, so that the zero level
@@ -38,6 +39,7 @@ class FrameImages:
     inside_distance: np.ndarray = field(init=False, repr=False)
     rig: CameraArrays = field(init=False, repr=False)
     uv_max: np.ndarray = field(init=False, repr=False)
+    centres: np.ndarray = field(init=False, repr=False)
     _pyramid: list[FrameImages] = field(init=False, repr=False, default_factory=list)
 
     def __post_init__(self) -> None:
@@ -65,6 +67,7 @@ class FrameImages:
         object.__setattr__(self, "inside_distance", inside)
         object.__setattr__(self, "rig", CameraArrays.of(cams))
         object.__setattr__(self, "uv_max", np.array([W - 1.0, H - 1.0]))
+        object.__setattr__(self, "centres", np.stack([c.center for c in cams]))
 
     @property
     def size(self) -> tuple[int, int]:

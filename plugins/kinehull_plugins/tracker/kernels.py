@@ -106,11 +106,11 @@ def _chain(X, g, part, rot, lin, moves, J, row):
 
 @numba.njit(cache=True, error_model="numpy")
 def pose_rows(
-    X, part, R, T, K2, pp, dist, distance, images, sel_index, sel_weight, sel_color,
+    local, part, motions, R, T, K2, pp, dist, distance, images, sel_index, sel_weight, sel_color,
     sa, tau, compact, jacobian, rot, lin, moves,
 ):  # fmt: skip
-    """The error model's rows of N points at world positions X (N, 3) on parts ``part`` (N,), and
-    their Jacobian with respect to k pose DOF.
+    """The error model's rows of N points ``local`` (N, 3) in the frames of their parts ``part``
+    (N,), placed by the part motions (P, 4, 4), and their Jacobian with respect to k pose DOF.
 
     Cameras: R (C, 3, 3), T (C, 3), K2 (C, 2, 2), pp (C, 2), dist (C, 5) (``CameraArrays``).
     distance (C, H, W), images (C, H, W, 3) float32: ``FrameImages``. sel_index (N*C,) intp: the
@@ -122,7 +122,7 @@ def pose_rows(
     pairs in (point, camera) order, then R, G, B rows of each colour pair in sel order, as
     ``FrameError.residuals``.
     """
-    N, C = X.shape[0], R.shape[0]
+    N, C = local.shape[0], R.shape[0]
     H, W = distance.shape[1], distance.shape[2]
     V = sel_weight.shape[0]
     k = rot.shape[1] if jacobian else 0
@@ -133,10 +133,14 @@ def pose_rows(
     col = np.empty(3)
     cgrad = np.empty((3, 2))
     g = np.empty(3)
+    X = np.empty(3)
     L = 0
     for i in range(N):
+        M = motions[part[i]]
+        for a in range(3):
+            X[a] = M[a, 0] * local[i, 0] + M[a, 1] * local[i, 1] + M[a, 2] * local[i, 2] + M[a, 3]
         for c in range(C):
-            u, v, front = _project(R, T, K2, pp, dist, c, X[i], duv)
+            u, v, front = _project(R, T, K2, pp, dist, c, X, duv)
             D, gu, gv = _bilinear(distance, c, u, v, H, W)
             # Beyond the image D grows with the distance to it, its gradient pointing back in.
             ou = u - min(max(u, 0.0), W - 1.0)
@@ -153,7 +157,7 @@ def pose_rows(
                 if jacobian:
                     for a in range(3):
                         g[a] = sa * (gu * duv[0, a] + gv * duv[1, a])
-                    _chain(X[i], g, part[i], rot, lin, moves, J, L)
+                    _chain(X, g, part[i], rot, lin, moves, J, L)
                 L += 1
             s = sel_index[i * C + c]
             if s < 0:
@@ -170,7 +174,7 @@ def pose_rows(
                     ev = w * cgrad[ch, 1] + diff * fade * gv
                     for a in range(3):
                         g[a] = eu * duv[0, a] + ev * duv[1, a]
-                    _chain(X[i], g, part[i], rot, lin, moves, J, row)
+                    _chain(X, g, part[i], rot, lin, moves, J, row)
     # The colour rows were written after the room for every silhouette row: close the gap.
     for row in range(3 * V):
         r[L + row] = r[cap + row]
@@ -179,40 +183,76 @@ def pose_rows(
     return r[: L + 3 * V], J[: L + 3 * V]
 
 
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def _hidden(X, Cc, part, ends, radii):
+    """The segment from X (3,) on part ``part`` to the camera centre Cc (3,) passes through another
+    part's capsule (world ends (P, 2, 3), radii (P,)): a closed-form segment-to-segment distance per
+    capsule, stopping at the first that hides it (``visibility.hidden_by_parts_reference``, the
+    same formulas)."""
+    for p in range(ends.shape[0]):
+        if p == part:
+            continue  # a part does not hide itself (the facing rule covers that)
+        a = b = c = d = e = 0.0
+        for x in range(3):
+            u = Cc[x] - X[x]
+            v = ends[p, 1, x] - ends[p, 0, x]
+            w = X[x] - ends[p, 0, x]
+            a += u * u
+            b += u * v
+            c += v * v
+            d += u * w
+            e += v * w
+        den = a * c - b * b
+        s = min(max((b * e - c * d) / den, 0.0), 1.0) if den > 1e-12 else 0.0
+        t = (b * s + e) / c if c > 1e-12 else 0.0
+        t_c = min(max(t, 0.0), 1.0)
+        if t != t_c:  # the nearest point on the axis is an end: re-project onto the ray
+            s = min(max((b * t_c - d) / a, 0.0), 1.0) if a > 1e-12 else 0.0
+        gap = 0.0
+        for x in range(3):
+            q0 = ends[p, 0, x]
+            q = X[x] - q0 + s * (Cc[x] - X[x]) - t_c * (ends[p, 1, x] - q0)
+            gap += q * q
+        if gap < radii[p] ** 2:
+            return True
+    return False
+
+
 @numba.njit(cache=True, error_model="numpy")
 def hidden_by_parts(points, part, cameras, ends, radii):
-    """(K,) bool for K (point, camera) pairs: the segment from the point (K, 3) of part ``part`` (K,)
-    to the camera centre (K, 3) passes through the capsule (world ends (P, 2, 3), radii (P,)) of
-    another part. A closed-form segment-to-segment distance per (pair, capsule), stopping at the
-    first capsule that hides the pair (``visibility.hidden_by_parts_reference``, the same formulas)."""
-    K, P = points.shape[0], ends.shape[0]
-    out = np.zeros(K, np.bool_)
-    for i in range(K):
-        for p in range(P):
-            if p == part[i]:
-                continue  # a part does not hide itself (the facing rule covers that)
-            a = b = c = d = e = 0.0
-            for x in range(3):
-                u = cameras[i, x] - points[i, x]
-                v = ends[p, 1, x] - ends[p, 0, x]
-                w = points[i, x] - ends[p, 0, x]
-                a += u * u
-                b += u * v
-                c += v * v
-                d += u * w
-                e += v * w
-            den = a * c - b * b
-            s = min(max((b * e - c * d) / den, 0.0), 1.0) if den > 1e-12 else 0.0
-            t = (b * s + e) / c if c > 1e-12 else 0.0
-            t_c = min(max(t, 0.0), 1.0)
-            if t != t_c:  # the nearest point on the axis is an end: re-project onto the ray
-                s = min(max((b * t_c - d) / a, 0.0), 1.0) if a > 1e-12 else 0.0
-            gap = 0.0
-            for x in range(3):
-                q0 = ends[p, 0, x]
-                q = points[i, x] - q0 + s * (cameras[i, x] - points[i, x]) - t_c * (ends[p, 1, x] - q0)
-                gap += q * q
-            if gap < radii[p] ** 2:
-                out[i] = True
-                break
+    """(K,) bool: ``_hidden`` for K (point (K, 3) of part ``part`` (K,), camera centre (K, 3)) pairs."""
+    out = np.zeros(points.shape[0], np.bool_)
+    for i in range(points.shape[0]):
+        out[i] = _hidden(points[i], cameras[i], part[i], ends, radii)
+    return out
+
+
+@numba.njit(cache=True, error_model="numpy")
+def colour_weights(local, normals, part, motions, centres, R, T, K2, pp, dist, inside, cos_max, tau, ends, radii):
+    """(N, C) colour weights of N points ``local`` (N, 3) with outward normals (N, 3) in their parts'
+    frames, placed by the part motions (P, 4, 4): ``visibility.facing_cameras`` (``cos_max`` the
+    cosine of the largest viewing angle), then, if ``radii`` is not empty, ``_hidden`` by the world
+    capsules ``ends``, times ``aligner.error_model.color_weights``' contour band on ``inside``
+    (C, H, W) (0 behind a camera). Cameras as ``pose_rows``; centres (C, 3)."""
+    N, C = local.shape[0], R.shape[0]
+    H, W = inside.shape[1], inside.shape[2]
+    out = np.zeros((N, C))
+    X = np.empty(3)
+    n = np.empty(3)
+    duv = np.empty((2, 3))
+    for i in range(N):
+        M = motions[part[i]]
+        for a in range(3):
+            X[a] = M[a, 0] * local[i, 0] + M[a, 1] * local[i, 1] + M[a, 2] * local[i, 2] + M[a, 3]
+            n[a] = M[a, 0] * normals[i, 0] + M[a, 1] * normals[i, 1] + M[a, 2] * normals[i, 2]
+        for c in range(C):
+            dx, dy, dz = centres[c, 0] - X[0], centres[c, 1] - X[1], centres[c, 2] - X[2]
+            cos = (dx * n[0] + dy * n[1] + dz * n[2]) / max(np.sqrt(dx * dx + dy * dy + dz * dz), 1e-12)
+            if not cos > cos_max:
+                continue
+            if radii.shape[0] and _hidden(X, centres[c], part[i], ends, radii):
+                continue
+            u, v, front = _project(R, T, K2, pp, dist, c, X, duv)
+            d_in = _bilinear(inside, c, u, v, H, W)[0]
+            out[i, c] = 1.0 - np.exp(-((d_in / tau) ** 2)) if front else 0.0
     return out

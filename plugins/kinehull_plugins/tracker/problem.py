@@ -14,13 +14,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from kinehull_plugins.aligner.error_model import DEFAULT_ALPHA, DEFAULT_TAU, ErrorOptions, color_weights
+from kinehull_plugins.aligner.error_model import DEFAULT_ALPHA, DEFAULT_TAU, ErrorOptions
 from kinehull_plugins.aligner.frames import FrameImages
 from kinehull_plugins.aligner.lm import robustify
 
-from .kernels import pose_rows
+from .kernels import colour_weights, pose_rows
 from .model import TrackModel
-from .visibility import DEFAULT_FACING_DEG, facing_cameras, hidden_by_parts
+from .visibility import DEFAULT_FACING_DEG
+
+NO_CAPSULES = (np.zeros((0, 2, 3)), np.zeros(0))  # ends, radii: no occlusion test
 
 
 @dataclass(frozen=True)
@@ -84,17 +86,18 @@ class PoseProblem:
         self.part = model.part[self.points]
         self.local = model.local[self.points]
         self.moves = model.tree.dof_parts[:, self.dofs].astype(np.float64)  # (P, k): DOF k moves part p
-        T0 = model.tree.forward(self.pose0)
-        X, n = self.place(self.pose0, T0), self.normals(T0)
-        centres = np.stack([c.center for c in frame.cameras])
-        vis = facing_cameras(X, n, centres, options.facing_deg)
-        if options.occlusion:
-            pt, cam = np.nonzero(vis)
-            hidden = hidden_by_parts(X[pt], self.part[pt], centres[cam], model.world_capsules(T0), model.capsules[1])
-            vis[pt[hidden], cam[hidden]] = False
         C = len(frame.cameras)
-        wt = color_weights(X, vis, frame, options.tau).ravel()
-        sel = np.flatnonzero(wt > 0) if options.use_color else np.zeros(0, np.intp)
+        if options.use_color:
+            T0 = model.tree.forward(self.pose0)
+            ends, radii = (model.world_capsules(T0), model.capsules[1]) if options.occlusion else NO_CAPSULES
+            rig = frame.rig
+            wt = colour_weights(
+                self.local, model.normals[self.points], self.part, T0, frame.centres, rig.R, rig.T, rig.K2, rig.pp,
+                rig.dist, frame.inside_distance, np.cos(np.radians(options.facing_deg)), options.tau, ends, radii,
+            ).ravel()  # fmt: skip
+            sel = np.flatnonzero(wt > 0)
+        else:
+            wt, sel = np.zeros(len(self.points) * C), np.zeros(0, np.intp)
         self.sel_index = np.full(len(wt), -1, dtype=np.intp)  # pair -> its colour pair, for pose_rows
         self.sel_index[sel] = np.arange(len(sel))
         self.sel_weight, self.sel_color = wt[sel], model.rgb[self.points][sel // C]
@@ -128,24 +131,18 @@ class PoseProblem:
         T = self.model.tree.forward(pose) if T is None else T
         return np.einsum("nij,nj->ni", T[self.part, :3, :3], self.local) + T[self.part, :3, 3]
 
-    def normals(self, T: np.ndarray) -> np.ndarray:
-        """World normals (N_sel, 3) of the selected points at the pose whose ``forward`` is T (for the
-        visibility rule only: the solver's evaluations need positions alone)."""
-        return np.einsum("nij,nj->ni", T[self.part, :3, :3], self.model.normals[self.points])
-
     def evaluate(self, x: np.ndarray, jacobian: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
         """Plain (not robust) residuals at ``pose(x)`` and their (m, k) Jacobian d r / d x."""
         pose = self.pose(x)
         tree, frame, opts = self.model.tree, self.frame, self.options
         T = tree.forward(pose)
-        X = self.place(pose, T)
         if jacobian:
             rot, lin = tree.chain_operands(pose, self.dofs, T)
         else:
             rot = lin = np.zeros((3, 0))
         rig = frame.rig
         r, J_rows = pose_rows(
-            X, self.part, rig.R, rig.T, rig.K2, rig.pp, rig.dist, frame.distance, frame.images,
+            self.local, self.part, T, rig.R, rig.T, rig.K2, rig.pp, rig.dist, frame.distance, frame.images,
             self.sel_index, self.sel_weight, self.sel_color, np.sqrt(opts.alpha), opts.tau, self.compact,
             jacobian, rot, lin, self.moves,
         )  # fmt: skip
