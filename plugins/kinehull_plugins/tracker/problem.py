@@ -164,6 +164,13 @@ class PoseProblem:
         assert J_rob is not None
         return r_rob, J_rob
 
+    def outside_px(self, x: np.ndarray) -> float:
+        """Mean silhouette distance ``D`` (pixels) of the points at ``pose(x)`` over all (point,
+        camera) pairs, 0 inside: how far the pose is from fitting the silhouettes."""
+        r, _ = self.evaluate(x, False)
+        n_sil = len(r) - 3 * len(self.sel_weight) - len(self.lim_col)  # the silhouette rows come first
+        return float(r[:n_sil].sum() / np.sqrt(self.options.alpha) / max(1, len(self.sel_index)))
+
     def rms(self, x: np.ndarray) -> float:
         """RMS of the plain residuals at ``pose(x)`` (colour units), left-out rows counted as 0."""
         r, _ = self.evaluate(x, False)

@@ -19,12 +19,17 @@ from .problem import FitOptions, PoseProblem
 class SolveOptions:
     """levels: image pyramid levels, coarse to fine. reweights: solves per level and group, each
     holding the colour weights (visibility) of its starting pose; a level stops once a solve moves
-    the DOF less than ``step_tol`` (radians / metres, norm). lm: the LM's settings."""
+    the DOF less than ``step_tol`` (radians / metres, norm). skip_coarse_px: a group whose starting
+    pose already puts its points within this mean distance (pixels of the finest level, over its
+    (point, camera) pairs) of the silhouettes is fitted at the finest level only (0: never skip;
+    the coarse levels widen the basin for a prediction that missed, they refine nothing). lm: the
+    LM's settings."""
 
     fit: FitOptions = field(default_factory=FitOptions)
     levels: int = 2
     reweights: int = 2
     step_tol: float = 1e-3
+    skip_coarse_px: float = 0.0
     lm: LMSettings = field(default_factory=lambda: LMSettings(max_iters=20, f_tol=1e-4))
 
 
@@ -50,20 +55,43 @@ def fit_frame(
     """Fit the groups one after the other (each starting from the previous groups' result)."""
     pose = np.asarray(pose0, dtype=np.float64).copy()
     out = FrameFit(pose)
-    pyramid = frame.pyramid(options.levels)
     for group in groups:
         pts = part_points(model, group.parts)
-        for level in reversed(range(options.levels)):
-            for _ in range(max(1, options.reweights)):
-                prob = PoseProblem(model, pyramid[level], pose, group.dofs, pts, options.fit)
-                res = levenberg_marquardt(prob.objective, prob.x0, options.lm)
-                out.n_evals += res.n_evals
-                step = float(np.linalg.norm(res.x - prob.x0))
-                pose = prob.pose(res.x)
-                if step < options.step_tol * 2**level:
-                    break
+        first = None
+        if options.levels > 1 and options.skip_coarse_px > 0:
+            first = PoseProblem(model, frame, pose, group.dofs, pts, options.fit)
+            out.n_evals += 1
+            if first.outside_px(first.x0) > options.skip_coarse_px:
+                first = None
+        levels = [0] if first is not None else reversed(range(options.levels))
+        for level in levels:
+            pose = _refine(model, frame.pyramid(level + 1)[level], pose, group, pts, level, options, out, first)
     out.pose = pose
     return out
+
+
+def _refine(
+    model: TrackModel,
+    frame: FrameImages,
+    pose: np.ndarray,
+    group: Group,
+    pts: np.ndarray,
+    level: int,
+    options: SolveOptions,
+    out: FrameFit,
+    first: PoseProblem | None = None,
+) -> np.ndarray:
+    """One pyramid level of a group's fit: up to ``reweights`` solves (the first on ``first`` if
+    given, a problem already built at ``pose``); counts the evaluations in ``out``."""
+    for k in range(max(1, options.reweights)):
+        prob = first if k == 0 and first is not None else PoseProblem(model, frame, pose, group.dofs, pts, options.fit)
+        res = levenberg_marquardt(prob.objective, prob.x0, options.lm)
+        out.n_evals += res.n_evals
+        step = float(np.linalg.norm(res.x - prob.x0))
+        pose = prob.pose(res.x)
+        if step < options.step_tol * 2**level:
+            break
+    return pose
 
 
 def group_errors(
