@@ -17,8 +17,13 @@ term the visibility rule keeps at the true pose, the share the point is hidden f
 camera (rendered depth nearer by 1 cm or more), and the share of truly visible pairs the rule
 drops; for the facing rule alone and with the capsule occlusion test (the default).
 ``--noisy``: ``NOISY`` (silhouette boundaries jittered by 1 px, pixel noise of 3 grey levels, a
-2% per-camera colour gain, calibration off by 0.1 deg and 2 mm). Timing rows: hierarchical per
-frame, anchored to all-at-once, the two runs interleaved per clip.
+2% per-camera colour gain, calibration off by 0.1 deg and 2 mm). Timing rows (the runs
+interleaved per clip): hierarchical per frame anchored to all-at-once, and to the hierarchical
+fit with every group taken coarse to fine (``skip_coarse_px=0``, the settings before the
+coarse level was skipped); "prep s/frame" is the frame's ``FrameImages`` (distance tables), not in
+"s/frame". Kernel rows, per call on the first clip's frame 1: ``kernels.pose_rows`` (all points, 22
+DOF) against ``FrameError.residuals`` + ``KinematicTree.chain_gradients`` (numpy), and the compiled
+colour weights against ``facing_cameras`` + ``hidden_by_parts_reference`` + ``color_weights``.
 """
 
 from __future__ import annotations
@@ -28,14 +33,16 @@ import time
 
 import numpy as np
 
-from kinehull_plugins.aligner.error_model import color_weights
+from kinehull_plugins.aligner.error_model import FrameError, color_weights
 from kinehull_plugins.aligner.frames import FrameImages
 from kinehull_plugins.studio.capture import StudioCapture, StudioSpec
 from kinehull_plugins.studio.noise import NoiseParams
 from kinehull_plugins.tracker.accuracy import pose_accuracy
 from kinehull_plugins.tracker.model import TrackModel, studio_model
+from kinehull_plugins.tracker.problem import FitOptions, PoseProblem
+from kinehull_plugins.tracker.solve import SolveOptions
 from kinehull_plugins.tracker.track import TrackOptions, track
-from kinehull_plugins.tracker.visibility import facing_cameras, hidden_by_parts
+from kinehull_plugins.tracker.visibility import facing_cameras, hidden_by_parts, hidden_by_parts_reference
 
 MOCAP = "../shared/data/mocap"
 #: clip file, first source frame, source fps override
@@ -45,6 +52,12 @@ CLIPS = (
     ("cmu_martial_acrnn_04.bvh", 240, None),
     ("cmu_salsa_acrnn_10.bvh", 120, 60.0),
 )
+#: label -> options: the two methods at their defaults, and the hierarchical fit's previous settings
+RUNS = {
+    "hierarchical": TrackOptions(),
+    "all-at-once": TrackOptions(method="all-at-once"),
+    "hierarchical, always coarse": TrackOptions(solve=SolveOptions(skip_coarse_px=0.0)),
+}
 METHODS = ("hierarchical", "all-at-once")
 NOISY = NoiseParams(
     boundary_jitter_px=1.0, image_sigma=3.0, color_gain=0.02, calib_rotation_deg=0.1, calib_translation_m=0.002
@@ -59,6 +72,64 @@ def capture(clip: str, start: int, source_fps: float | None, frames: int, width:
     cap = StudioCapture(spec)
     views = [FrameImages(tuple(cap.cameras), *cap.render_frame(k)[:2], cap.frame_names[k]) for k in range(len(cap))]
     return cap, views
+
+
+def prep_seconds(views: list[FrameImages]) -> float:
+    """Median wall time (s) of building a frame's ``FrameImages`` from 8-bit images and masks."""
+    out = []
+    for v in views:
+        images = v.images.astype(np.uint8)
+        t0 = time.perf_counter()
+        FrameImages(v.cameras, images, v.masks, v.label)
+        out.append(time.perf_counter() - t0)
+    return float(np.median(out))
+
+
+def best_of(f, repeats: int = 5) -> float:
+    """The least wall time (s) of ``repeats`` calls of f: the machine is shared, the minimum is the
+    call's own cost."""
+    out = np.inf
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        f()
+        out = min(out, time.perf_counter() - t0)
+    return out
+
+
+def kernel_rows(model: TrackModel, frame: FrameImages, pose: np.ndarray, size: str) -> list[dict]:
+    """The compiled residual rows and colour weights against their numpy forms, per call."""
+    tree, points, dofs = model.tree, np.arange(len(model)), np.arange(model.tree.n_dof)
+    prob = PoseProblem(model, frame, pose, dofs, points, FitOptions())
+    weights = np.zeros((len(model), len(frame.cameras)))
+    weights.ravel()[prob.sel_index >= 0] = prob.sel_weight
+    error = FrameError(frame, model.rgb, weights)
+    T = tree.forward(pose)
+    X = model.world(pose)
+
+    def numpy_rows():  # the evaluation as PoseProblem did it before pose_rows
+        Tn = tree.forward(pose)
+        Xn = np.einsum("nij,nj->ni", Tn[model.part, :3, :3], model.local) + Tn[model.part, :3, 3]
+        res = error.residuals(Xn)
+        return tree.chain_gradients(pose, model.part[res.point], Xn[res.point], res.grad, dofs, Tn)
+
+    def numpy_weights():
+        vis = facing_cameras(X, model.world_normals(pose), frame.centres)
+        pt, cam = np.nonzero(vis)
+        ends, radii = model.world_capsules(T), model.capsules[1]
+        hidden = hidden_by_parts_reference(X[pt], model.part[pt], frame.centres[cam], ends, radii)
+        vis[pt[hidden], cam[hidden]] = False
+        return color_weights(X, vis, frame)
+
+    fast_rows = best_of(lambda: prob.evaluate(prob.x0))
+    fast_weights = best_of(lambda: PoseProblem(model, frame, pose, dofs, points, FitOptions()))
+    row = {"size": f"{len(model)} points, 22 DOF, {size}, per call", "anchor_time_s": 0.0}
+    out = [
+        {**row, "stage": "tracker/pose_rows", "anchor": "FrameError + chain_gradients (numpy)"},
+        {**row, "stage": "tracker/colour weights (PoseProblem)", "anchor": "facing + capsules + color_weights (numpy)"},
+    ]
+    for r, fast, slow in zip(out, (fast_rows, fast_weights), (best_of(numpy_rows), best_of(numpy_weights))):
+        r.update(time_s=fast, anchor_time_s=slow, ratio=slow / fast)
+    return [{k: r[k] for k in ("stage", "size", "time_s", "anchor", "anchor_time_s", "ratio")} for r in out]
 
 
 def visibility_shares(cap: StudioCapture, model: TrackModel, k: int, occlusion: bool) -> tuple[float, float]:
@@ -91,43 +162,51 @@ def visibility_shares(cap: StudioCapture, model: TrackModel, k: int, occlusion: 
 def run(quick: bool, width: int, noise: NoiseParams | None = None) -> tuple[list[dict], list[dict]]:
     frames = 10 if quick else 40
     table, timing = [], []
-    for clip, start, sfps in CLIPS[:2] if quick else CLIPS:
+    size = f"8x{width}x{width * 3 // 4}"
+    for c, (clip, start, sfps) in enumerate(CLIPS[:2] if quick else CLIPS):
         cap, views = capture(clip, start, sfps, frames, width, noise)
+        prep = prep_seconds(views)
         model = studio_model(cap.subject, 400, light=cap.spec.light)
+        if c == 0:
+            timing += kernel_rows(model, views[1], cap.poses[1], size)
         shares = {occ: [visibility_shares(cap, model, k, occ) for k in range(0, len(cap), 5)] for occ in (False, True)}
         seconds = {}
-        for method in METHODS:
-            res = track(model, views, cap.poses[0], TrackOptions(method=method))
+        for label, options in RUNS.items():
+            res = track(model, views, cap.poses[0], options)
             acc = pose_accuracy(model.tree, res.poses, cap.subject.tree, cap.poses)
             s = acc.scalars()
-            seconds[method] = float(np.median(res.seconds[1:]))
+            seconds[label] = float(np.median(res.seconds[1:]))
             table.append(
                 {
                     "clip": clip.removesuffix(".bvh"),
-                    "method": method,
+                    "method": label,
                     "frames": len(cap),
                     "joint mm mean": s["joint_position_mean_mm"],
                     "worst joint mm": s["joint_position_worst_joint_mm"],
                     "max mm": s["joint_position_max_mm"],
                     "ball deg": s["ball_joint_angle_rmse_deg"],
                     "hinge deg": s["hinge_angle_rmse_deg"],
-                    "s/frame": seconds[method],
+                    "s/frame": seconds[label],
+                    "frames/s": 1 / seconds[label],
+                    "evals/frame": float(res.n_evals[1:].mean()),
+                    "prep s/frame": prep,
                     "hidden kept % (facing)": 100 * float(np.mean([h for h, _ in shares[False]])),
                     "visible dropped % (facing)": 100 * float(np.mean([d for _, d in shares[False]])),
                     "hidden kept %": 100 * float(np.mean([h for h, _ in shares[True]])),
                     "visible dropped %": 100 * float(np.mean([d for _, d in shares[True]])),
                 }
             )
-        timing.append(
-            {
-                "stage": "tracker/hierarchical",
-                "size": f"{clip.removesuffix('.bvh')}, 8x{width}x{width * 3 // 4}, per frame",
-                "time_s": seconds["hierarchical"],
-                "anchor": "tracker/all-at-once",
-                "anchor_time_s": seconds["all-at-once"],
-                "ratio": seconds["all-at-once"] / seconds["hierarchical"],
-            }
-        )
+        for anchor in ("all-at-once", "hierarchical, always coarse"):
+            timing.append(
+                {
+                    "stage": "tracker/hierarchical",
+                    "size": f"{clip.removesuffix('.bvh')}, {size}, per frame",
+                    "time_s": seconds["hierarchical"],
+                    "anchor": f"tracker/{anchor}",
+                    "anchor_time_s": seconds[anchor],
+                    "ratio": seconds[anchor] / seconds["hierarchical"],
+                }
+            )
     return table, timing
 
 

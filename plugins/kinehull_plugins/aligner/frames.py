@@ -58,8 +58,14 @@ class FrameImages:
                 raise ValueError(
                     f"frame {self.label!r}: camera {cam.name!r} is {cam.width}x{cam.height}, images {W}x{H}"
                 )
-        dist = np.stack([np.maximum(silhouette_distance(m) - 0.5, 0.0) for m in masks]).astype(np.float32)
-        inside = np.stack([np.maximum(silhouette_distance(~m) - 0.5, 0.0) for m in masks]).astype(np.float32)
+        # Both tables in one block, shifted in place: the tracker builds a frame per captured frame.
+        tables = np.empty((2, C, H, W), np.float32)
+        for j, m in enumerate(masks):
+            tables[0, j] = silhouette_distance(m)
+            tables[1, j] = silhouette_distance(~m)
+        tables -= 0.5
+        np.maximum(tables, 0.0, out=tables)
+        dist, inside = tables[0], tables[1]
         object.__setattr__(self, "cameras", cams)
         object.__setattr__(self, "images", images)
         object.__setattr__(self, "masks", masks)
