@@ -112,6 +112,19 @@ def test_fit_recovers_a_perturbed_pose(scene, method):
     assert before.mean() > 25 and after.max() < 8, (before.round(1), after.round(1))
 
 
+def test_coarse_level_skipped_only_when_the_start_fits(scene):
+    """skip_coarse_px: from the true pose every group stays at the finest level (fewer evaluations,
+    the same answer); from a far start each group goes coarse to fine as before."""
+    cap, frames, model = scene
+    true, groups = cap.poses[3], limbs(model.tree)
+    always, skip = SolveOptions(skip_coarse_px=0.0), SolveOptions(skip_coarse_px=0.2)
+    a, b = fit_frame(model, frames[3], true, groups, always), fit_frame(model, frames[3], true, groups, skip)
+    assert b.n_evals < 0.7 * a.n_evals and joint_error_mm(model.tree, b.pose, true).max() < 3
+    start = true + np.r_[np.zeros(6), np.random.default_rng(1).normal(0, 0.12, 16)]
+    c = fit_frame(model, frames[3], start, groups, skip)
+    assert c.n_evals > b.n_evals and joint_error_mm(model.tree, c.pose, true).max() < 8
+
+
 def test_groups_are_the_papers_hierarchy(scene):
     _, _, model = scene
     g = limbs(model.tree)

@@ -32,7 +32,8 @@ class _DofLayout:
     """Index arrays of the pose derivative (``KinematicTree.dof_screws``): ball_dofs (1 + B, 3) the
     root's rotation DOF, then each ball joint's; ball_parts (1 + B,) the part each rotates (the
     root, the joints' children); hinge_dofs, hinge_parents (H,), hinge_axes (H, 3); dof_child
-    (n_dof - 6,) the child part of each joint DOF's joint."""
+    (n_dof - 6,) the child part of each joint DOF's joint; rotvec_index (1 + J, 3) and rotvec_scale
+    (1 + J, 3): the root's and each joint's rotation vector is ``pose[rotvec_index] * rotvec_scale``."""
 
     ball_dofs: np.ndarray
     ball_parts: np.ndarray
@@ -40,6 +41,8 @@ class _DofLayout:
     hinge_parents: np.ndarray
     hinge_axes: np.ndarray
     dof_child: np.ndarray
+    rotvec_index: np.ndarray
+    rotvec_scale: np.ndarray
 
 
 @dataclass(frozen=True, eq=False)
@@ -138,11 +141,8 @@ class KinematicTree:
         rotation-vector conversion (the tracker runs forward kinematics per residual evaluation;
         one scipy call per joint was a quarter of its time)."""
         F, J = len(poses), len(self.joint_names)
-        rotvecs = np.empty((F, 1 + J, 3))
-        rotvecs[:, 0] = poses[:, 0:3]
-        joint_slices = list(self.dof_slices().values())[2:]
-        for j, (sl, hinge) in enumerate(zip(joint_slices, self.is_hinge)):
-            rotvecs[:, 1 + j] = poses[:, sl.start : sl.start + 1] * self.hinge_axes[j] if hinge else poses[:, sl]
+        lay = self._dof_layout
+        rotvecs = poses[:, lay.rotvec_index] * lay.rotvec_scale  # a hinge: its angle times its axis
         return Rotation.from_rotvec(rotvecs.reshape(-1, 3)).as_matrix().reshape(F, 1 + J, 3, 3)
 
     def forward(self, pose: np.ndarray) -> np.ndarray:
@@ -228,6 +228,11 @@ class KinematicTree:
             hinge_parents=np.array([self.parents[j] for j in hinge], dtype=np.intp),
             hinge_axes=self.hinge_axes[hinge].reshape(-1, 3),
             dof_child=np.repeat(np.array(self.children, dtype=np.intp), self.joint_dof),
+            rotvec_index=np.array(
+                [[0, 1, 2]]
+                + [[slices[j].start + (0 if self.is_hinge[j] else i) for i in range(3)] for j in range(len(slices))]
+            ),
+            rotvec_scale=np.concatenate([np.ones((1, 3)), np.where(self.is_hinge[:, None], self.hinge_axes, 1.0)]),
         )
 
     def point_jacobian(
@@ -293,7 +298,7 @@ class KinematicTree:
         u = np.where(trans[dofs], 0.0, 1.0)  # 1 for a rotation DOF; a translation's row is g · a
         # Contiguous (3, k) right operands: numpy multiplies (m, 3) by a transposed view ~50x slower.
         rot = np.ascontiguousarray((a * u[:, None]).T)
-        lin = np.ascontiguousarray(((1 - u)[:, None] * a - u[:, None] * np.cross(a, c)).T)
+        lin = np.ascontiguousarray(((1 - u)[:, None] * a - u[:, None] * cross_rows(a, c)).T)
         return rot, lin
 
     def _check_poses(self, pose: np.ndarray) -> np.ndarray:

@@ -22,16 +22,14 @@ class SolveOptions:
     the DOF less than ``step_tol`` (radians / metres, norm). skip_coarse_px: a group whose starting
     pose already puts its points within this mean distance (pixels of the finest level, over its
     (point, camera) pairs) of the silhouettes is fitted at the finest level only (0: never skip;
-    the coarse levels widen the basin for a prediction that missed, they refine nothing).
-    coarse_stride: the coarse levels fit every ``coarse_stride``-th of a group's points (their
-    images have a quarter of the pixels or fewer). lm: the LM's settings."""
+    the coarse levels widen the basin for a prediction that missed, they refine nothing). lm: the
+    LM's settings."""
 
     fit: FitOptions = field(default_factory=FitOptions)
     levels: int = 2
     reweights: int = 2
     step_tol: float = 1e-3
     skip_coarse_px: float = 0.0
-    coarse_stride: int = 1
     lm: LMSettings = field(default_factory=lambda: LMSettings(max_iters=20, f_tol=1e-4))
 
 
@@ -85,8 +83,6 @@ def _refine(
 ) -> np.ndarray:
     """One pyramid level of a group's fit: up to ``reweights`` solves (the first on ``first`` if
     given, a problem already built at ``pose``); counts the evaluations in ``out``."""
-    if level > 0:
-        pts = pts[:: max(1, options.coarse_stride)]
     for k in range(max(1, options.reweights)):
         prob = first if k == 0 and first is not None else PoseProblem(model, frame, pose, group.dofs, pts, options.fit)
         res = levenberg_marquardt(prob.objective, prob.x0, options.lm)
