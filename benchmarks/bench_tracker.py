@@ -18,12 +18,12 @@ camera (rendered depth nearer by 1 cm or more), and the share of truly visible p
 drops; for the facing rule alone and with the capsule occlusion test (the default).
 ``--noisy``: ``NOISY`` (silhouette boundaries jittered by 1 px, pixel noise of 3 grey levels, a
 2% per-camera colour gain, calibration off by 0.1 deg and 2 mm). Timing rows (the runs
-interleaved per clip): hierarchical per frame anchored to all-at-once, and to the hierarchical
-fit with every group taken coarse to fine (``skip_coarse_px=0``, the settings before the
-coarse level was skipped); "prep s/frame" is the frame's ``FrameImages`` (distance tables), not in
-"s/frame". Kernel rows, per call on the first clip's frame 1: ``kernels.pose_rows`` (all points, 22
-DOF) against ``FrameError.residuals`` + ``KinematicTree.chain_gradients`` (numpy), and the compiled
-colour weights against ``facing_cameras`` + ``hidden_by_parts_reference`` + ``color_weights``.
+interleaved per clip): hierarchical per frame anchored to all-at-once, and the hierarchical fit
+with ``skip_coarse_px=0.1`` anchored to the default (every group coarse to fine); "prep s/frame"
+is the frame's ``FrameImages`` (distance tables), not in "s/frame". Kernel rows, per call on
+the first clip's frame 1: ``kernels.pose_rows`` (all points, 22 DOF) against
+``FrameError.residuals`` + ``KinematicTree.chain_gradients`` (numpy), and the compiled colour
+weights against ``facing_cameras`` + ``hidden_by_parts_reference`` + ``color_weights``.
 """
 
 from __future__ import annotations
@@ -52,11 +52,13 @@ CLIPS = (
     ("cmu_martial_acrnn_04.bvh", 240, None),
     ("cmu_salsa_acrnn_10.bvh", 120, 60.0),
 )
-#: label -> options: the two methods at their defaults, and the hierarchical fit's previous settings
+SKIP = "hierarchical, skip_coarse_px=0.1"
+#: label -> options: the two methods at their defaults, and the hierarchical fit skipping the
+#: coarse level where the prediction fits (off by default: it costs accuracy on the kick)
 RUNS = {
     "hierarchical": TrackOptions(),
     "all-at-once": TrackOptions(method="all-at-once"),
-    "hierarchical, always coarse": TrackOptions(solve=SolveOptions(skip_coarse_px=0.0)),
+    SKIP: TrackOptions(solve=SolveOptions(skip_coarse_px=0.1)),
 }
 METHODS = ("hierarchical", "all-at-once")
 NOISY = NoiseParams(
@@ -196,15 +198,15 @@ def run(quick: bool, width: int, noise: NoiseParams | None = None) -> tuple[list
                     "visible dropped %": 100 * float(np.mean([d for _, d in shares[True]])),
                 }
             )
-        for anchor in ("all-at-once", "hierarchical, always coarse"):
+        for stage, anchor in (("hierarchical", "all-at-once"), (SKIP, "hierarchical")):
             timing.append(
                 {
-                    "stage": "tracker/hierarchical",
+                    "stage": f"tracker/{stage}",
                     "size": f"{clip.removesuffix('.bvh')}, {size}, per frame",
-                    "time_s": seconds["hierarchical"],
+                    "time_s": seconds[stage],
                     "anchor": f"tracker/{anchor}",
                     "anchor_time_s": seconds[anchor],
-                    "ratio": seconds[anchor] / seconds["hierarchical"],
+                    "ratio": seconds[anchor] / seconds[stage],
                 }
             )
     return table, timing
