@@ -44,6 +44,10 @@ class TrackerParams(Params):
     levels: int = Field(2, ge=1, le=4, description="image pyramid levels, coarse to fine")
     reweights: int = Field(2, ge=1, description="solves per level, each re-evaluating the colour weights")
     max_iters: int = Field(20, ge=1, description="LM iterations per solve")
+    skip_coarse_px: float = Field(
+        0.0, ge=0, description="a group whose prediction fits the silhouettes within this mean px skips the coarse "
+        "levels (0: never; faster, but the kick's fast leg is lost worse)",
+    )  # fmt: skip
     max_points_per_part: int = Field(0, ge=0, description="evenly spread model points per part (0: all)")
     fps: float = Field(30.0, gt=0, description="the capture's frame rate (exports' frame time)")
 
@@ -122,7 +126,8 @@ class HierarchicalTracker(Stage):
                 raise StageError("limits_deg: every range must be [low, high] with low <= high")
             limits = Limits(dof, lo, hi)
         fit = FitOptions(p.alpha, p.tau, p.use_color, p.loss, p.f_scale, p.facing_deg, p.occlusion, limits)
-        return SolveOptions(fit, p.levels, p.reweights, lm=LMSettings(max_iters=p.max_iters, f_tol=1e-4))
+        lm = LMSettings(max_iters=p.max_iters, f_tol=1e-4)
+        return SolveOptions(fit, p.levels, p.reweights, skip_coarse_px=p.skip_coarse_px, lm=lm)
 
 
 class AllAtOnceTracker(HierarchicalTracker):
