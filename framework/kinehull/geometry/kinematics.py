@@ -27,6 +27,24 @@ from scipy.spatial.transform import Rotation
 from kinehull.geometry.rigid import cross_rows, right_jacobian
 
 
+@dataclass(frozen=True)
+class _DofLayout:
+    """Index arrays of the pose derivative (``KinematicTree.dof_screws``): ball_dofs (1 + B, 3) the
+    root's rotation DOF, then each ball joint's; ball_parts (1 + B,) the part each rotates (the
+    root, the joints' children); hinge_dofs, hinge_parents (H,), hinge_axes (H, 3); dof_child
+    (n_dof - 6,) the child part of each joint DOF's joint; rotvec_index (1 + J, 3) and rotvec_scale
+    (1 + J, 3): the root's and each joint's rotation vector is ``pose[rotvec_index] * rotvec_scale``."""
+
+    ball_dofs: np.ndarray
+    ball_parts: np.ndarray
+    hinge_dofs: np.ndarray
+    hinge_parents: np.ndarray
+    hinge_axes: np.ndarray
+    dof_child: np.ndarray
+    rotvec_index: np.ndarray
+    rotvec_scale: np.ndarray
+
+
 @dataclass(frozen=True, eq=False)
 class KinematicTree:
     """part_names (P,), joint_names (J,) with parents listed before their children, parents and
@@ -68,16 +86,20 @@ class KinematicTree:
             object.__setattr__(self, name, tuple(getattr(self, name)))
 
     # --- the pose vector ---------------------------------------------------------------------------
-    @property
+    # Cached: forward kinematics and its derivative read these per call (the tracker, per residual
+    # evaluation), and the tree is immutable.
+    @cached_property
     def is_hinge(self) -> np.ndarray:
-        """(J,) bool."""
-        return np.isfinite(self.hinge_axes).all(axis=1)
+        """(J,) bool, read-only."""
+        out = np.isfinite(self.hinge_axes).all(axis=1)
+        out.setflags(write=False)
+        return out
 
-    @property
+    @cached_property
     def joint_dof(self) -> tuple[int, ...]:
         return tuple(1 if h else 3 for h in self.is_hinge)
 
-    @property
+    @cached_property
     def n_dof(self) -> int:
         return 6 + sum(self.joint_dof)
 
@@ -119,11 +141,8 @@ class KinematicTree:
         rotation-vector conversion (the tracker runs forward kinematics per residual evaluation;
         one scipy call per joint was a quarter of its time)."""
         F, J = len(poses), len(self.joint_names)
-        rotvecs = np.empty((F, 1 + J, 3))
-        rotvecs[:, 0] = poses[:, 0:3]
-        joint_slices = list(self.dof_slices().values())[2:]
-        for j, (sl, hinge) in enumerate(zip(joint_slices, self.is_hinge)):
-            rotvecs[:, 1 + j] = poses[:, sl.start : sl.start + 1] * self.hinge_axes[j] if hinge else poses[:, sl]
+        lay = self._dof_layout
+        rotvecs = poses[:, lay.rotvec_index] * lay.rotvec_scale  # a hinge: its angle times its axis
         return Rotation.from_rotvec(rotvecs.reshape(-1, 3)).as_matrix().reshape(F, 1 + J, 3, 3)
 
     def forward(self, pose: np.ndarray) -> np.ndarray:
@@ -186,19 +205,35 @@ class KinematicTree:
         axes = np.zeros((self.n_dof, 3))
         centres = np.zeros((self.n_dof, 3))
         trans = np.zeros(self.n_dof, dtype=bool)
-        axes[0:3] = (T[0, :3, :3] @ right_jacobian(pose[0:3])).T
         centres[0:3] = pose[3:6]
         axes[3:6] = np.eye(3)
         trans[3:6] = True
-        slices = list(self.dof_slices().values())[2:]
-        for j, (sl, hinge) in enumerate(zip(slices, self.is_hinge)):
-            centre = T[self.children[j], :3, 3]
-            if hinge:
-                axes[sl] = T[self.parents[j], :3, :3] @ self.hinge_axes[j]
-            else:
-                axes[sl] = (T[self.children[j], :3, :3] @ right_jacobian(pose[sl])).T
-            centres[sl] = centre
+        lay = self._dof_layout
+        # One batch of right Jacobians: the root's rotation and every ball joint's.
+        Jr = right_jacobian(pose[lay.ball_dofs])  # (1 + B, 3, 3)
+        axes[lay.ball_dofs] = np.swapaxes(T[lay.ball_parts, :3, :3] @ Jr, 1, 2)
+        axes[lay.hinge_dofs] = np.einsum("hij,hj->hi", T[lay.hinge_parents, :3, :3], lay.hinge_axes)
+        centres[6:] = T[lay.dof_child, :3, 3]
         return axes, centres, trans
+
+    @cached_property
+    def _dof_layout(self) -> _DofLayout:
+        slices = list(self.dof_slices().values())[2:]
+        ball = [j for j in range(len(slices)) if not self.is_hinge[j]]
+        hinge = [j for j in range(len(slices)) if self.is_hinge[j]]
+        return _DofLayout(
+            ball_dofs=np.array([[0, 1, 2]] + [[slices[j].start + i for i in range(3)] for j in ball]),
+            ball_parts=np.array([0] + [self.children[j] for j in ball]),
+            hinge_dofs=np.array([slices[j].start for j in hinge], dtype=np.intp),
+            hinge_parents=np.array([self.parents[j] for j in hinge], dtype=np.intp),
+            hinge_axes=self.hinge_axes[hinge].reshape(-1, 3),
+            dof_child=np.repeat(np.array(self.children, dtype=np.intp), self.joint_dof),
+            rotvec_index=np.array(
+                [[0, 1, 2]]
+                + [[slices[j].start + (0 if self.is_hinge[j] else i) for i in range(3)] for j in range(len(slices))]
+            ),
+            rotvec_scale=np.concatenate([np.ones((1, 3)), np.where(self.is_hinge[:, None], self.hinge_axes, 1.0)]),
+        )
 
     def point_jacobian(
         self,
@@ -246,17 +281,25 @@ class KinematicTree:
         point_jacobian(...))`` without its (m, 3, k) array: with ``u = X x g``, a rotation DOF
         gives ``g · (a x (X - c)) = u · a - g · (a x c)``, two (m, 3) x (3, k) products.
         """
-        axes, centres, trans = self.dof_screws(pose, T)
         dofs = np.arange(self.n_dof) if dofs is None else np.asarray(dofs, dtype=np.intp)
-        a, c = axes[dofs], np.where(trans[dofs, None], 0.0, centres[dofs])
+        rot, lin = self.chain_operands(pose, dofs, T)
         X, g = np.asarray(points, dtype=np.float64), np.asarray(grads, dtype=np.float64)
-        u = np.where(trans[dofs], 0.0, 1.0)  # 1 for a rotation DOF; a translation's row is g · a
-        # Contiguous (3, k) right operands: numpy multiplies (m, 3) by a transposed view ~50x slower.
-        rot = np.ascontiguousarray((a * u[:, None]).T)
-        lin = np.ascontiguousarray(((1 - u)[:, None] * a - u[:, None] * np.cross(a, c)).T)
         J = cross_rows(X, g) @ rot + g @ lin
         J *= self.dof_parts[:, dofs].astype(np.float64)[np.asarray(parts, dtype=np.intp)]  # (P, k) gathered by row
         return J
+
+    def chain_operands(
+        self, pose: np.ndarray, dofs: np.ndarray, T: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """rot, lin (3, k) contiguous: ``g · dX/dθ_k = (X x g) · rot[:, k] + g · lin[:, k]`` for a
+        point X on a part DOF k moves (``chain_gradients``; compiled loops take them as they are)."""
+        axes, centres, trans = self.dof_screws(pose, T)
+        a, c = axes[dofs], np.where(trans[dofs, None], 0.0, centres[dofs])
+        u = np.where(trans[dofs], 0.0, 1.0)  # 1 for a rotation DOF; a translation's row is g · a
+        # Contiguous (3, k) right operands: numpy multiplies (m, 3) by a transposed view ~50x slower.
+        rot = np.ascontiguousarray((a * u[:, None]).T)
+        lin = np.ascontiguousarray(((1 - u)[:, None] * a - u[:, None] * cross_rows(a, c)).T)
+        return rot, lin
 
     def _check_poses(self, pose: np.ndarray) -> np.ndarray:
         poses = np.atleast_2d(np.asarray(pose, dtype=np.float64))

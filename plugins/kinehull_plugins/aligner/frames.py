@@ -22,6 +22,7 @@ class FrameImages:
     distance: (C, H, W) float32 ``D``, pixels to the silhouette (0 inside).
     inside_distance: (C, H, W) float32 ``D_in``, pixels to the background (0 outside).
     rig: the cameras stacked for projection. uv_max: (2,) ``(W - 1, H - 1)``, the last pixel centre.
+    centres: (C, 3) the camera centres.
 
     ``D`` is cv2.distanceTransform (exact L2) of the mask's complement minus 0.5, clipped at 0:
     the distance to the nearest silhouette pixel's centre, less half a pixel, so that the zero level
@@ -38,6 +39,7 @@ class FrameImages:
     inside_distance: np.ndarray = field(init=False, repr=False)
     rig: CameraArrays = field(init=False, repr=False)
     uv_max: np.ndarray = field(init=False, repr=False)
+    centres: np.ndarray = field(init=False, repr=False)
     _pyramid: list[FrameImages] = field(init=False, repr=False, default_factory=list)
 
     def __post_init__(self) -> None:
@@ -56,8 +58,14 @@ class FrameImages:
                 raise ValueError(
                     f"frame {self.label!r}: camera {cam.name!r} is {cam.width}x{cam.height}, images {W}x{H}"
                 )
-        dist = np.stack([np.maximum(silhouette_distance(m) - 0.5, 0.0) for m in masks]).astype(np.float32)
-        inside = np.stack([np.maximum(silhouette_distance(~m) - 0.5, 0.0) for m in masks]).astype(np.float32)
+        # Both tables in one block, shifted in place: the tracker builds a frame per captured frame.
+        tables = np.empty((2, C, H, W), np.float32)
+        for j, m in enumerate(masks):
+            tables[0, j] = silhouette_distance(m)
+            tables[1, j] = silhouette_distance(~m)
+        tables -= 0.5
+        np.maximum(tables, 0.0, out=tables)
+        dist, inside = tables[0], tables[1]
         object.__setattr__(self, "cameras", cams)
         object.__setattr__(self, "images", images)
         object.__setattr__(self, "masks", masks)
@@ -65,6 +73,7 @@ class FrameImages:
         object.__setattr__(self, "inside_distance", inside)
         object.__setattr__(self, "rig", CameraArrays.of(cams))
         object.__setattr__(self, "uv_max", np.array([W - 1.0, H - 1.0]))
+        object.__setattr__(self, "centres", np.stack([c.center for c in cams]))
 
     @property
     def size(self) -> tuple[int, int]:
