@@ -10,6 +10,7 @@ from pydantic import Field
 from kinehull.artifacts import MultiViewSequence, RigidMotions, Segmentation, SurfacePoints
 from kinehull.stage import Context, Params, Port, Stage, StageError
 from kinehull_plugins.aligner.align import AlignOptions
+from kinehull_plugins.aligner.error_model import ErrorOptions
 from kinehull_plugins.aligner.csp_set import CSPSet
 from kinehull_plugins.aligner.frames import FrameImages
 from kinehull_plugins.aligner.sequence import align_sequence
@@ -33,6 +34,9 @@ class DominantMotionParams(Params):
     k_other: float = Field(3.0, ge=0, description="at or above this threshold: the other part (MADs or quantile)")
     min_other_share: float = Field(
         0.02, ge=0, le=1, description="fewer CSPs than this share in the other part is an error (nothing moves)"
+    )
+    score: Literal["silhouette", "full"] = Field(
+        "silhouette", description="error a CSP is scored by: the silhouette term alone (Eq. 2), or colour too"
     )
 
 
@@ -62,7 +66,10 @@ class DominantMotion(Stage):
             motions = self._dominant_motion(ctx, p, csps, frames, sequence.frame_names)
         elif motions.poses.shape[1] != F:
             raise StageError(f"motions of {motions.poses.shape[1]} frames for a sequence of {F} frames")
-        errors = sequence_point_errors(csps, frames, motions.poses[0])
+        # The silhouette term alone: a still CSP that the moving limb hides in another frame changes
+        # colour there but stays inside the silhouettes; only the limb's CSPs leave them
+        # (docs/segmentation.md: 41% against 93% of the "other" CSPs on the limb).
+        errors = sequence_point_errors(csps, frames, motions.poses[0], ErrorOptions(use_color=p.score == "full"))
         try:
             labels, _ = dominant_split(errors, p.method, p.k_dominant, p.k_other, p.min_other_share)
         except ValueError as exc:
