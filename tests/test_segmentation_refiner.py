@@ -36,6 +36,17 @@ def test_an_isolated_label_on_a_contour_becomes_neither():
     assert spatial_coherency(lab, ring(10)).dtype == np.int16
 
 
+def test_scr_with_one_agreeing_neighbour_keeps_run_ends_but_not_lone_labels():
+    lab = np.array([0, 0, 0, 1, 0, 0, 1, 1, 1, 0])
+    # the lone 1 at 3 still goes; the ends of runs (2, 4, 5, 6, 8, 9) keep theirs
+    want = np.array([0, 0, 0, N, 0, 0, 1, 1, 1, 0])
+    np.testing.assert_array_equal(spatial_coherency(lab, ring(10), agree=1), want)
+    lone = contour_neighbours(np.array([0, 1]), np.zeros(2, int), np.zeros(2, int))
+    np.testing.assert_array_equal(spatial_coherency(np.array([0, 1]), lone, agree=1), [N, N])
+    with pytest.raises(ValueError, match="agree"):
+        spatial_coherency(lab, ring(10), agree=3)
+
+
 def test_scr_keeps_uniform_contours_and_drops_points_without_neighbours():
     np.testing.assert_array_equal(spatial_coherency(np.ones(5, int), ring(5)), np.ones(5))
     # two cameras' contours interleaved in row order: neighbours come from the keys, not the rows

@@ -36,6 +36,7 @@ from kinehull_plugins.model.assemble import (
     subtree_labels,
     transform_exercise,
 )
+from kinehull_plugins.segmentation.inputs import frames_subset
 from kinehull_plugins.studio.acquisition import REFERENCE
 from kinehull_plugins.studio.body import BODY_SHAPE, HINGE_NAMES, JOINT_CHILD, JOINT_NAMES, JOINT_PARENT, PART_NAMES
 
@@ -46,9 +47,10 @@ class FromExercisesParams(Params):
     csp: Slot = Field(Slot(plugin="bounding-edge"), description="CSPs of every capture")
     initializer: Slot = Field(Slot(plugin="dominant-motion"), description="two parts per exercise: still, moving")
     segmentation: Slot = Field(Slot(plugin="em"), description="EM on each exercise from the initial two parts")
-    # EM's motions leave a hinge's s3/s1 above the solver's exact-motion default (as joint.toml).
+    # EM's motions leave a hinge's s3/s1 above the solver's exact-motion default, and a few frames
+    # of them are off: robust, as joint.toml.
     joints: Slot = Field(
-        Slot(plugin="svd", rank_tol=0.15), description="the exercise's joint from the two parts' motions"
+        Slot(plugin="robust-svd", rank_tol=0.15), description="the exercise's joint from the two parts' motions"
     )
     # The reference's moving limb lies outside the exercise's silhouettes by design: fewer of its
     # CSPs land inside than in a rigid sequence, so the aligner's agreement warning starts lower.
@@ -176,7 +178,7 @@ class FromExercises(Stage):
                         f"exercise {name!r}: {len(gone)} frame(s) left out of EM, the limb back at its reference "
                         f"pose (its part has few CSPs): {', '.join(gone[:8])}"
                     )
-                    points, sequence, first = frames_subset(points, sequence, first, np.flatnonzero(keep))
+                    points, sequence, first = exercise_subset(points, sequence, first, np.flatnonzero(keep))
                 em = ctx.run_stage(em_stage, points=points, sequence=sequence, segmentation=first)
             solver = ctx.make_stage("joints", _with(p.joints, parent=STILL, child=MOVING, joint=name))
             fit = ctx.run_stage(solver, motions=em["motions"], points=points)["joints"]
@@ -260,13 +262,11 @@ def leading_frames(sequence: MultiViewSequence, n: int, name: str) -> MultiViewS
     return MultiViewSequence(sequence.rig, list(sequence.frame_names[:n]), frames)
 
 
-def frames_subset(
+def exercise_subset(
     points: SurfacePoints, sequence: MultiViewSequence, seg: Segmentation, keep: np.ndarray
 ) -> tuple[SurfacePoints, MultiViewSequence, Segmentation]:
     """The frames ``keep`` (K,) of an exercise's CSPs, images (held in memory) and segmentation."""
-    names = [points.frame_names[k] for k in keep]
-    pts = SurfacePoints(tuple(points.frames[k] for k in keep), tuple(names), points.camera_names)
-    seq = MultiViewSequence(sequence.rig, names, InMemoryFrames(tuple(sequence.frame(int(k)) for k in keep)))
+    pts, seq = frames_subset(points, sequence, keep)
     sub = Segmentation.for_points(pts, [seg.labels[k] for k in keep], seg.part_names)
     return pts, seq, sub
 

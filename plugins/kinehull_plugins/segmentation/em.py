@@ -12,8 +12,14 @@ from pydantic import Field
 from kinehull.artifacts import Metrics, MultiViewSequence, RigidMotions, Segmentation, SurfacePoints
 from kinehull.stage import Context, Params, Port, Slot, Stage, StageError
 
-from .inputs import describe_capture
+from .inputs import describe_capture, frames_subset
+from .neighbour_poses import neighbour_poses, pose_gaps
 from .refiner import changes
+
+#: A frame is also re-aligned when its neighbours put the part's centroid this far (m) from its pose.
+REPAIR_M = 0.02
+#: Rounds of re-alignment per part and iteration: a repaired frame makes a better prediction for the next.
+REPAIR_ROUNDS = 2
 
 
 class EmParams(Params):
@@ -29,6 +35,12 @@ class EmParams(Params):
         2, ge=1, description="iterations that align each part afresh; later ones start from its last motion"
     )
     min_frames: int = Field(5, ge=2, description="a shorter capture is an error (too few views of the motion)")
+    repair_deg: float = Field(
+        3.0,
+        ge=0,
+        description="re-align a part's frames whose pose is this far from their neighbours' prediction, "
+        "from that prediction, keeping the better fit (0: off)",
+    )
 
 
 def part_masks(seg: Segmentation, part: int) -> list[np.ndarray]:
@@ -103,8 +115,12 @@ class Em(Stage):
                 given = {}
                 if motions is not None and k >= p.cold_iterations and "motions" in aligner.inputs:
                     given["motions"] = part_motion(motions, q)
-                out = ctx.run_stage(aligner, points=points.subset(part_masks(seg, q)), sequence=sequence, **given)
-                part_motions.append(out["motions"])
+                part_points = points.subset(part_masks(seg, q))
+                out = ctx.run_stage(aligner, points=part_points, sequence=sequence, **given)
+                fitted: RigidMotions = out["motions"]  # type: ignore[assignment]
+                if p.repair_deg > 0 and "motions" in aligner.inputs and len(sequence) >= 3:
+                    fitted = repair_part(ctx, aligner, p.aligner, fitted, part_points, sequence, p.repair_deg)
+                part_motions.append(fitted)
             motions = stack_motions(part_motions, seg.part_names)  # type: ignore[arg-type]
             out = ctx.run_stage(refiner, points=points, sequence=sequence, motions=motions, segmentation=seg)
             new, change = out["segmentation"], out["changes"]
@@ -163,3 +179,58 @@ def part_motion(motions: RigidMotions, part: int) -> RigidMotions:
         motions.reference_frame,
         motions.residuals[part : part + 1],
     )
+
+
+def repair_part(
+    ctx: Context,
+    aligner: Stage,
+    slot: Slot,
+    motions: RigidMotions,
+    points: SurfacePoints,
+    sequence: MultiViewSequence,
+    min_deg: float,
+) -> RigidMotions:
+    """``motions`` (one part, from ``aligner`` made from ``slot``) with the frames that the aligner
+    fitted into a wrong basin re-aligned.
+
+    A limb turning 30 degrees a frame is now and then aligned into a wrong local minimum in a frame
+    while its neighbours are right (20-frame elbow, albedo only: one frame 19 degrees off between
+    two within 4). Every frame whose pose is more than ``min_deg`` (or ``REPAIR_M``) from what its
+    neighbours predict (``neighbour_poses``) is aligned again, to the reference, from that
+    prediction; the fit of lower residual is kept. No ground truth involved: the aligner's own cost
+    decides. Frames near the prediction are not re-aligned, so a part that moves smoothly costs
+    one comparison.
+    """
+    ref = motions.reference_frame
+    if "reference" in aligner.Params.model_fields:
+        aligner = ctx.make_stage("aligner", Slot(plugin=slot.plugin, **{**slot.params, "reference": 0}))
+    elif ref != 0:
+        return motions  # an aligner without a reference frame to move: nothing to repair with
+    poses, residuals = motions.poses[0].copy(), motions.residuals[0].copy()
+    centre = points.frames[ref]["positions"].mean(axis=0)
+    for _ in range(REPAIR_ROUNDS):
+        guess = neighbour_poses(poses, centre)
+        deg, metres = pose_gaps(poses, guess, centre)
+        retry = (deg > min_deg) | (metres > REPAIR_M)
+        retry[ref] = False
+        frames = np.flatnonzero(retry)
+        if not len(frames):
+            break
+        keep = [ref, *frames.tolist()]  # the reference first: the sub-sequence's frame 0
+        sub_points, sub_sequence = frames_subset(points, sequence, keep)
+        init = guess[keep]
+        init[0] = np.eye(4)
+        start = RigidMotions(init[None], motions.part_names, sub_points.frame_names, 0, np.full((1, len(keep)), np.nan))
+        ctx.progress(f"re-aligning {len(frames)} frame(s) of part {motions.part_names[0]!r}", 0, 1)
+        try:
+            again: RigidMotions = ctx.run_stage(aligner, points=sub_points, sequence=sub_sequence, motions=start)[
+                "motions"
+            ]  # type: ignore[assignment]
+        except StageError:
+            break  # a frame too thin to align: keep what the first alignment found
+        better = again.residuals[0, 1:] < np.nan_to_num(residuals[frames], nan=np.inf)
+        if not better.any():
+            break
+        poses[frames[better]] = again.poses[0, 1:][better]
+        residuals[frames[better]] = again.residuals[0, 1:][better]
+    return RigidMotions(poses[None], motions.part_names, motions.frame_names, ref, residuals[None])

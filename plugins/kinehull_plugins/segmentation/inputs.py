@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 
-from kinehull.artifacts import MultiViewSequence, SurfacePoints
+from kinehull.artifacts import InMemoryFrames, MultiViewSequence, SurfacePoints
 from kinehull.stage import StageError
 from kinehull_plugins.aligner.csp_set import CSPSet
 from kinehull_plugins.aligner.frames import FrameImages
@@ -41,3 +43,13 @@ def sequence_inputs(
     if F < 2:
         raise StageError(f"{what} needs at least two frames")
     return frame_inputs(points, sequence)
+
+
+def frames_subset(
+    points: SurfacePoints, sequence: MultiViewSequence, keep: Sequence[int]
+) -> tuple[SurfacePoints, MultiViewSequence]:
+    """The frames ``keep`` (K indices, in the order given) of the CSPs and the images (held in memory)."""
+    names = [points.frame_names[k] for k in keep]
+    pts = SurfacePoints(tuple(points.frames[k] for k in keep), tuple(names), points.camera_names)
+    seq = MultiViewSequence(sequence.rig, names, InMemoryFrames(tuple(sequence.frame(int(k)) for k in keep)))
+    return pts, seq

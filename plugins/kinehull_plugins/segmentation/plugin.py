@@ -10,8 +10,8 @@ from pydantic import Field
 from kinehull.artifacts import MultiViewSequence, RigidMotions, Segmentation, SurfacePoints
 from kinehull.stage import Context, Params, Port, Stage, StageError
 from kinehull_plugins.aligner.align import AlignOptions
-from kinehull_plugins.aligner.error_model import ErrorOptions
 from kinehull_plugins.aligner.csp_set import CSPSet
+from kinehull_plugins.aligner.error_model import ErrorOptions
 from kinehull_plugins.aligner.frames import FrameImages
 from kinehull_plugins.aligner.sequence import align_sequence
 from kinehull_plugins.segmentation.inputs import describe_capture, sequence_inputs

@@ -93,7 +93,10 @@ class ScrTcrParams(Params):
         "margin", description="Eq. 7: least error wins by a margin tau, or is below tau times the second"
     )
     tau: float = Field(10.0, ge=0, description="margin (error units) or ratio (0 < tau < 1) of Eq. 7")
-    spatial: bool = Field(True, description="spatial coherency rule: both contour neighbours share the label")
+    spatial: bool = Field(True, description="spatial coherency rule: contour neighbours share the label")
+    spatial_agree: Literal[1, 2] = Field(
+        2, description="SCR: how many of the two contour neighbours must share a point's label (2: the paper's)"
+    )
     temporal: bool = Field(True, description="temporal consistency rule: the motions to t-1 and t+1 agree")
     min_relative_deg: float = Field(
         10.0, ge=0, description="classify against the nearest frames where the parts turned this much apart (0: t±1)"
@@ -138,7 +141,13 @@ class ScrTcr(Stage):
         csps, frames = frame_inputs(points, sequence)
         directions = direction_labels(csps, frames, motions.poses, p.tau, p.rule, p.min_relative_deg)
         labels = [
-            apply_rules(d, contour_neighbours(f["camera"], f["contour"], f["contour_index"]), p.spatial, p.temporal)
+            apply_rules(
+                d,
+                contour_neighbours(f["camera"], f["contour"], f["contour_index"]),
+                p.spatial,
+                p.temporal,
+                p.spatial_agree,
+            )
             for d, f in zip(directions, points.frames)
         ]
         seg = Segmentation.for_points(points, labels, motions.part_names)

@@ -10,21 +10,23 @@ import numpy as np
 from .classify import NEITHER
 
 
-def spatial_coherency(labels: np.ndarray, neighbours: np.ndarray) -> np.ndarray:
-    """(N,) int16: ``labels`` (N,) where a point's left and right contour neighbours carry the same
-    label, else NEITHER.
+def spatial_coherency(labels: np.ndarray, neighbours: np.ndarray, agree: int = 2) -> np.ndarray:
+    """(N,) int16: ``labels`` (N,) where at least ``agree`` (1 or 2) of a point's left and right
+    contour neighbours carry the same label, else NEITHER.
 
     neighbours (N, 2) int: row of each point's left / right neighbour (``contour_neighbours``), -1
-    for none. A point without both neighbours has nothing to confirm it and becomes NEITHER too.
+    for none. With ``agree`` 2 (the paper's rule) a point without both neighbours has nothing to
+    confirm it and becomes NEITHER too.
     """
     lab = np.asarray(labels).astype(np.int16)
     nb = np.asarray(neighbours, dtype=np.int64)
     if nb.shape != (len(lab), 2):
         raise ValueError(f"neighbours are {nb.shape} for {len(lab)} labels, expected ({len(lab)}, 2)")
-    has = (nb >= 0).all(1)
+    if agree not in (1, 2):
+        raise ValueError(f"agree must be 1 or 2 neighbours, not {agree}")
     around = lab[np.where(nb >= 0, nb, 0)]
-    keep = has & (around[:, 0] == lab) & (around[:, 1] == lab)
-    return np.where(keep, lab, NEITHER).astype(np.int16)
+    same = ((nb >= 0) & (around == lab[:, None])).sum(axis=1)
+    return np.where(same >= agree, lab, NEITHER).astype(np.int16)
 
 
 def temporal_consistency(directions: Sequence[np.ndarray]) -> np.ndarray:
@@ -46,15 +48,19 @@ def temporal_consistency(directions: Sequence[np.ndarray]) -> np.ndarray:
 
 
 def apply_rules(
-    directions: Sequence[np.ndarray], neighbours: np.ndarray, spatial: bool = True, temporal: bool = True
+    directions: Sequence[np.ndarray],
+    neighbours: np.ndarray,
+    spatial: bool = True,
+    temporal: bool = True,
+    agree: int = 2,
 ) -> np.ndarray:
     """(N,) int16 labels of one frame's points from Eq. 7's labels of each direction (see
     ``temporal_consistency``): SCR on every direction (when ``spatial``), then TCR over them (when
     ``temporal``); without TCR the first direction's labels alone.
 
-    neighbours (N, 2) as for ``spatial_coherency``.
+    neighbours (N, 2) and agree as for ``spatial_coherency``.
     """
     if not len(directions):
         raise ValueError("apply_rules needs the labels of at least one direction")
-    labs = [spatial_coherency(d, neighbours) if spatial else np.asarray(d).astype(np.int16) for d in directions]
+    labs = [spatial_coherency(d, neighbours, agree) if spatial else np.asarray(d).astype(np.int16) for d in directions]
     return temporal_consistency(labs) if temporal else labs[0]
