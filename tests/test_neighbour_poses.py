@@ -1,12 +1,19 @@
-"""The EM's repair step: a frame's pose as its neighbours predict it (segmentation/neighbour_poses.py)."""
+"""The EM's repair step: a frame's pose as its neighbours predict it (segmentation/neighbour_poses.py),
+and the re-alignment from it that keeps the better fit (``segmentation.em.repair_part``)."""
 
 from __future__ import annotations
+
+from pathlib import Path
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from kinehull.geometry.rigid import to_matrix
+from kinehull.artifacts import CameraRig, FrameViews, InMemoryFrames, MultiViewSequence, RigidMotions, SurfacePoints
+from kinehull.geometry.rigid import rotation_angle_deg, to_matrix
+from kinehull.stage import Context, Params, Port, Slot, Stage
+from kinehull_plugins.segmentation.em import repair_part
 from kinehull_plugins.segmentation.neighbour_poses import neighbour_poses, pose_gaps
+from kinehull_plugins.studio.rig import ring_rig
 
 
 def turning(F: int, deg_per_frame: float, pivot: np.ndarray) -> np.ndarray:
@@ -28,3 +35,69 @@ def test_a_steady_turn_is_predicted_and_a_wrong_frame_stands_out():
     bad[4] = turning(5, 50.0, pivot)[4]  # one frame into a wrong basin
     deg, _ = pose_gaps(bad, neighbour_poses(bad, centre), centre)
     assert np.argmax(deg) == 4 and deg[4] > 60 and np.sort(deg)[-4] < 1e-9  # it and its two neighbours
+
+
+class FakeParams(Params):
+    reference: int = 0
+
+
+class FakeAligner(Stage):
+    """'Aligns' a frame to the truth when started within 20 degrees of it, else stays put with a
+    high residual: a wrong basin, as the forearm's aligner meets."""
+
+    kind = "aligner"
+    name = "fake"
+    Params = FakeParams
+    inputs = {
+        "points": Port(SurfacePoints),
+        "sequence": Port(MultiViewSequence),
+        "motions": Port(RigidMotions, optional=True),
+    }
+    outputs = {"motions": Port(RigidMotions)}
+    truth: dict[str, np.ndarray] = {}
+    calls: list[list[str]] = []
+
+    def run(self, ctx, points, sequence, motions=None):  # type: ignore[no-untyped-def]
+        names = list(sequence.frame_names)
+        FakeAligner.calls.append(names)
+        true = np.stack([self.truth[n] for n in names])
+        off = rotation_angle_deg(np.swapaxes(motions.poses[0, :, :3, :3], 1, 2) @ true[:, :3, :3])
+        poses = np.where((off < 20)[:, None, None], true, motions.poses[0])
+        res = np.where(off < 20, 1.0, 10.0)[None]
+        return {"motions": RigidMotions(poses[None], ("part",), tuple(names), 0, res)}
+
+
+def test_repair_realigns_the_frame_its_neighbours_contradict_and_keeps_the_better_fit():
+    F, pivot = 7, np.array([1.0, 0.5, 1.2])
+    truth = turning(F, 30.0, pivot)
+    names = tuple(f"{t:06d}" for t in range(F))
+    FakeAligner.truth, FakeAligner.calls = dict(zip(names, truth)), []
+    fitted = truth.copy()
+    fitted[3] = turning(5, 60.0, pivot)[4]  # 90 degrees off its truth: a wrong basin
+    residuals = np.ones((1, F))
+    residuals[0, 3] = 10.0
+    motions = RigidMotions(fitted[None], ("part",), names, 0, residuals)
+    frame = {
+        "positions": np.tile([1.1, 0.5, 1.1], (4, 1)),
+        "colors": np.zeros((4, 3), np.float32),
+        "camera": np.zeros(4, np.int16),
+        "contour": np.zeros(4, np.int32),
+        "contour_index": np.arange(4, dtype=np.int32),
+        "visible": np.ones((4, 1), bool),
+        "variance": np.zeros(4, np.float32),
+        "segments": np.zeros((4, 2, 3)),
+        "segment_ray": np.arange(4, dtype=np.int32),
+    }
+    points = SurfacePoints(tuple(frame for _ in names), names, ("cam",))
+    views = FrameViews((np.zeros((4, 4, 3), np.uint8),), (np.zeros((4, 4), bool),))
+    rig = CameraRig(tuple(ring_rig(1, 4, 4)))
+    sequence = MultiViewSequence(rig, list(names), InMemoryFrames(tuple(views for _ in names)))
+    aligner = FakeAligner(FakeParams())
+    ctx = Context(
+        "em", Path("."), None, lambda *a: None, None, lambda kind, slot: FakeAligner(FakeParams(**slot.params))
+    )  # type: ignore[arg-type]
+    out = repair_part(ctx, aligner, Slot(plugin="fake"), motions, points, sequence, 3.0)
+    np.testing.assert_allclose(out.poses[0], truth, atol=1e-12)
+    assert out.residuals[0].tolist() == [1.0] * F
+    # the wrong frame and its two neighbours (whose predictions it spoiled) were retried, nothing else
+    assert FakeAligner.calls[0] == ["000000", "000002", "000003", "000004"]
