@@ -13,7 +13,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 
 @dataclass(frozen=True)
@@ -88,63 +87,72 @@ def piece_groups(pieces: Pieces, seeds: np.ndarray, per_group: int) -> list[np.n
     return groups
 
 
-def motion_features(motions: np.ndarray, centre: np.ndarray, scale: float) -> np.ndarray:
-    """(S, 6) a point in 6D per motion (S, 4, 4): rotation vector (radians), and the displacement
-    of ``centre`` (3,) divided by ``scale`` (metres, e.g. the CSP cloud's RMS radius).
+def point_moments(positions: np.ndarray, group: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per group of points: count (n,), mean (n, 3) and second moment ``E[x x^T]`` (n, 3, 3).
 
-    The displacement of a centre near the object, not the translation column, which for a rotation
-    about a joint a metre from the world origin mixes the rotation into the translation; divided
-    by the object's size, so a turn of w radians moves points at that distance by about w.
+    positions (M, 3); group (M,) 0..n-1."""
+    count = np.bincount(group, minlength=n).astype(np.float64)
+    safe = np.maximum(count, 1.0)[:, None]
+    mean = np.stack([np.bincount(group, positions[:, k], n) for k in range(3)], axis=1) / safe
+    outer = (positions[:, :, None] * positions[:, None, :]).reshape(-1, 9)
+    second = np.stack([np.bincount(group, outer[:, k], n) for k in range(9)], axis=1) / safe
+    return count, mean, second.reshape(n, 3, 3)
+
+
+def trajectory_distances(
+    poses: np.ndarray, count: np.ndarray, mean: np.ndarray, second: np.ndarray, clip: float
+) -> np.ndarray:
+    """(S, S) how differently two groups' motions move their points: per frame, the RMS over the
+    points of both groups of ``|M_a x - M_b x|`` (metres), clipped at ``clip``, averaged over frames.
+
+    poses (S, F, 4, 4) each group's motion from the reference frame; count, mean, second: the
+    groups' ``point_moments``. Closed form per pair and frame: with ``A = R_a - R_b``, ``d = t_a -
+    t_b`` and the pooled moments ``m``, ``Q`` of the two groups, the mean of ``|A x + d|^2`` is
+    ``tr(A Q A^T) + 2 d^T A m + |d|^2``. The motion's effect on the groups' own points rather than a
+    distance between 6D motion vectors: two motions that move these points alike are one part's
+    whatever their parameters (a turn about a joint and a shift agree near the joint, not far out),
+    and the result is in metres. Clipped per frame, so a few frames where a group lost its track do
+    not outweigh the others.
     """
-    rot = Rotation.from_matrix(motions[:, :3, :3]).as_rotvec()
-    shift = (apply_each(motions, centre) - centre) / scale
-    return np.concatenate([rot, shift], axis=1)
+    w = count[:, None] / np.maximum(count[:, None] + count[None, :], 1.0)  # (S, S) share of group a
+    m = w[..., None] * mean[:, None] + (1 - w[..., None]) * mean[None, :]  # (S, S, 3)
+    Q = w[..., None, None] * second[:, None] + (1 - w[..., None, None]) * second[None, :]  # (S, S, 3, 3)
+    R, t = poses[:, :, :3, :3], poses[:, :, :3, 3]
+    A = R[:, None] - R[None, :]  # (S, S, F, 3, 3)
+    d = t[:, None] - t[None, :]  # (S, S, F, 3)
+    quad = np.einsum("abfij,abjk,abfik->abf", A, Q, A)
+    cross = 2 * np.einsum("abfi,abfij,abj->abf", d, A, m)
+    ms = np.maximum(quad + cross + (d**2).sum(-1), 0.0)
+    return np.minimum(np.sqrt(ms), clip).mean(axis=2)
 
 
-def apply_each(motions: np.ndarray, point: np.ndarray) -> np.ndarray:
-    """(S, 3) one point (3,) moved by each of S motions (S, 4, 4)."""
-    return np.einsum("sij,j->si", motions[:, :3, :3], point) + motions[:, :3, 3]
+def consensus_clusters(distances: np.ndarray, k: int, radius: float) -> tuple[np.ndarray, np.ndarray]:
+    """Medoids (k,) and assignment (S,) cluster 0..k-1, -1 for none, from distances (S, S).
 
-
-def kmedoids(
-    features: np.ndarray, k: int, rng: np.random.Generator, cap: float, restarts: int = 8, max_iters: int = 50
-) -> tuple[np.ndarray, np.ndarray]:
-    """Medoids (k,) row indices and assignment (S,) cluster 0..k-1 of features (S, D).
-
-    k-medoids (alternating: assign to the nearest medoid, move each medoid to the member of least
-    summed distance) on Euclidean distances truncated at ``cap``; ``restarts`` seeded k-medoids++
-    starts, the least cost kept. Why truncated: a group straddling two parts, or a fit that failed,
-    gives a motion far from every part's, and with plain distances one such outlier lowers the cost
-    more as a cluster of its own than a whole limb does; past ``cap`` every sample costs the same,
-    so a medoid goes where many samples agree. Medoids rather than means for the same reason.
+    Greedy consensus: the first medoid is the sample with the most others within ``radius``, and
+    its cluster those samples; the next medoid is chosen the same way among the samples left, and
+    so on. Samples within ``radius`` of no medoid stay unassigned (-1). Why not k-medoids: a limb
+    holds a few of the groups (the forearm 2-3 of 48), and k-medoids lowers its cost more by
+    splitting the body's spread of many groups in two than by giving the limb's few their own
+    cluster (measured on the elbow exercise: 34 and 30 groups, both body). A consensus count does
+    not care how many samples the other clusters hold. Deterministic; ties go to the lower index.
+    Raises ValueError when fewer than k clusters are found.
     """
-    S = len(features)
-    if not 1 <= k <= S:
-        raise ValueError(f"{k} clusters from {S} motions")
-    D = np.minimum(np.linalg.norm(features[:, None] - features[None], axis=2), cap)
-    best: tuple[float, np.ndarray, np.ndarray] | None = None
-    for _ in range(restarts):
-        med = [int(rng.integers(S))]
-        for _ in range(1, k):  # k-medoids++: far samples are likelier next medoids
-            d = D[:, med].min(axis=1) ** 2
-            med.append(int(rng.choice(S, p=d / d.sum())) if d.sum() > 0 else int(rng.integers(S)))
-        medoids = np.array(med)
-        for _ in range(max_iters):
-            assign = np.argmin(D[:, medoids], axis=1)
-            new = medoids.copy()
-            for c in range(k):
-                members = np.flatnonzero(assign == c)
-                if len(members):
-                    new[c] = members[np.argmin(D[np.ix_(members, members)].sum(axis=1))]
-            if np.array_equal(new, medoids):
-                break
-            medoids = new
-        assign = np.argmin(D[:, medoids], axis=1)
-        cost = float(D[np.arange(S), medoids[assign]].sum())
-        if best is None or cost < best[0]:
-            best = (cost, medoids, assign)
-    assert best is not None
-    return best[1], best[2]
+    S = len(distances)
+    near = np.asarray(distances) <= radius
+    assign = np.full(S, -1, np.intp)
+    medoids = []
+    for c in range(k):  # k clusters (a few)
+        left = assign < 0
+        support = (near & left[None, :]).sum(axis=1)
+        support[~left] = -1
+        m = int(np.argmax(support))
+        if support[m] <= 0:
+            raise ValueError(f"{c} clusters of {S} motions, fewer than {k}")
+        members = left & near[m]
+        assign[members] = c
+        medoids.append(m)
+    return np.array(medoids, np.intp), assign
 
 
 def by_size(assign: np.ndarray, k: int) -> np.ndarray:

@@ -1,17 +1,23 @@
 """The ``initializer/motion-clustering`` stage: parts from clusters of the motions of contour pieces.
 
-For every pair of consecutive frames (t, t+1): fit a motion to each of ``samples`` groups of
-contour pieces of frame t (one-way: the group's CSPs moved into frame t+1's images), cluster the
-motions, and refit each cluster's motion to the CSPs of all its groups. The pair motions of each
-part, chained, give its motion over the sequence; every CSP then goes to the part whose motion
-explains it best over all frames (Eq. 7 on the median errors, as the dominant-motion initialiser
-scores them).
+1. *Groups* of contour pieces of the reference frame (frame 0), seeds spread over the CSP cloud.
+2. *Tracks*: every group's motion from frame 0 to each frame t, fitted directly (one-way: the
+   group's frame-0 CSPs into frame t's images), all groups in one batched LM (``group_fit``), each
+   from two starts: its pose in frame t-1 and that pose moved on at the velocity of t-2 -> t-1.
+   No chaining of pair motions, so one frame's error is not carried into the later ones.
+3. *Clusters*: truncated k-medoids on how differently two groups' tracks move their points
+   (``trajectory_distances``, metres over all frames), one cluster per part.
+4. *Part motions*: per frame, each cluster's motion refitted to the CSPs of all its groups, from the
+   member's pose that explains them best.
+5. *Grow*: every CSP of every frame goes to the part whose motion explains it best over all frames
+   (Eq. 7 on the median errors, as the dominant-motion initialiser scores them); then each part's
+   motion is refitted to all frame-0 CSPs it won, and the CSPs labelled again (``grow`` rounds).
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Literal
 
 import numpy as np
@@ -19,134 +25,155 @@ from pydantic import Field, model_validator
 
 from kinehull.artifacts import MultiViewSequence, RigidMotions, Segmentation, SurfacePoints
 from kinehull.stage import Context, Params, Port, Stage, StageError
-from kinehull_plugins.aligner.align import AlignOptions, align_pair
+from kinehull_plugins.aligner.align import AlignOptions
 from kinehull_plugins.aligner.csp_set import CSPSet
+from kinehull_plugins.aligner.error_model import ErrorOptions
 from kinehull_plugins.aligner.frames import FrameImages
 
 from .classify import NEITHER, classify
-from .clustering import Pieces, by_size, contour_pieces, kmedoids, motion_features, piece_groups, spread_seeds
-from .inputs import sequence_inputs
+from .clustering import (
+    Pieces,
+    consensus_clusters,
+    contour_pieces,
+    piece_groups,
+    point_moments,
+    spread_seeds,
+    trajectory_distances,
+)
+from .group_fit import CSPGroups, fit_best, fit_groups, group_costs
+from .inputs import describe_capture, sequence_inputs
 from .point_error import motion_point_errors, sequence_point_errors
 
 
 @dataclass(frozen=True)
 class ClusterOptions:
-    """parts: clusters (k). pieces_per_group: pieces per fitted group. samples: groups per frame
-    pair. min_group_csps: smaller groups are not fitted. outlier_distance: feature distance past
-    which a motion counts as an outlier (``kmedoids``' cap). restarts: k-medoids starts.
-    distinct_ratio: see ``distinct``. align: how each group's motion is fitted."""
+    """parts: clusters (k). pieces_per_group: pieces per fitted group. samples: groups seeded.
+    min_group_csps: smaller groups are not fitted. outlier_distance: track distance (metres) past
+    which a group counts as an outlier (``kmedoids``' cap). restarts: k-medoids starts.
+    distinct_ratio: see ``distinct``. part_points: CSPs (evenly spread) of a part's refit. grow:
+    refit-and-relabel rounds. align: how each motion is fitted (``group_fit``)."""
 
     parts: int = 2
-    pieces_per_group: int = 3
-    samples: int = 24
-    min_group_csps: int = 12
-    outlier_distance: float = 0.3
+    pieces_per_group: int = 6
+    samples: int = 48
+    min_group_csps: int = 24
+    outlier_distance: float = 0.05
     restarts: int = 8
     distinct_ratio: float = 4.0
-    align: AlignOptions = AlignOptions(min_csps=0)
+    part_points: int = 1000
+    starts: int = 8
+    grow: int = 1
+    align: AlignOptions = AlignOptions(min_csps=0, levels=2, reweights=2, max_iters=20)
 
 
-@dataclass(frozen=True)
-class PairClusters:
-    """One frame pair's result: motions (k, 4, 4) t -> t+1, largest cluster first; members (k,)
-    groups in each; features (S, 6) and assign (S,) of the fitted groups; distinct: every cluster
-    moves differently from the others (``distinct``)."""
-
-    motions: np.ndarray
-    members: np.ndarray
-    features: np.ndarray
-    assign: np.ndarray
-    distinct: bool
-
-
-def one_way(
-    csps: CSPSet, source: FrameImages, target: FrameImages, init: np.ndarray, options: AlignOptions
-) -> np.ndarray:
-    """The motion that moves ``csps`` of ``source`` onto ``target``'s silhouettes and colours.
-
-    One-way: the aligner with no CSPs on the target side, because the target frame's CSPs of the
-    same part are not known before the segmentation."""
-    none = CSPSet(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, len(target.cameras)), bool))
-    return align_pair(csps, source, none, target, init=init, options=options)[0]
-
-
-def cluster_pair(
-    csps: CSPSet,
-    pieces: Pieces,
-    source: FrameImages,
-    target: FrameImages,
-    options: ClusterOptions,
-    rng: np.random.Generator,
-) -> PairClusters:
-    """Cluster the motions t -> t+1 of groups of frame t's contour pieces (see the module docstring)."""
+def reference_groups(csps: CSPSet, pieces: Pieces, options: ClusterOptions, rng: np.random.Generator) -> CSPGroups:
+    """The groups of contour pieces of the reference frame that are fitted (``piece_groups`` of spread seeds)."""
+    seeds = spread_seeds(pieces.centroid, options.samples, rng)
     groups = [
         g
-        for g in piece_groups(pieces, spread_seeds(pieces.centroid, options.samples, rng), options.pieces_per_group)
+        for g in piece_groups(pieces, seeds, options.pieces_per_group)
         if pieces.size[g].sum() >= options.min_group_csps
     ]
     if len(groups) < options.parts:
         raise ValueError(
-            f"frame {source.label}: {len(groups)} groups of {options.min_group_csps}+ CSPs from {len(pieces)} contour "
+            f"frame 0: {len(groups)} groups of {options.min_group_csps}+ CSPs from {len(pieces)} contour "
             f"pieces, fewer than the {options.parts} parts (shorter pieces, more pieces per group?)"
         )
-    rows = [pieces.rows(g) for g in groups]
-    motions = np.stack([one_way(csps.subset(r), source, target, np.eye(4), options.align) for r in rows])
-    centre = csps.positions.mean(axis=0)
-    scale = float(np.sqrt(((csps.positions - centre) ** 2).sum(axis=1).mean()))
-    feats = motion_features(motions, centre, scale)
-    _, assign = kmedoids(feats, options.parts, rng, options.outlier_distance, options.restarts)
-    order = by_size(assign, options.parts)
-    refit, unions = [], []
-    for c in order:
-        members = np.flatnonzero(assign == c)
-        union = csps.subset(np.unique(np.concatenate([rows[i] for i in members])))
-        # The member motion that best explains all the cluster's CSPs, not the medoid: a fit that
-        # failed (a limb moves further than the aligner's reach) fits its own piece only, while a
-        # right one fits the other pieces of its part too. Then refitted to all of them.
-        fit = [
-            np.nanmedian(motion_point_errors(union, source, target, motions[i], options.align.error_options))
-            for i in members
+    return CSPGroups.of(csps, [pieces.rows(g) for g in groups])
+
+
+def predicted(poses: np.ndarray, t: int) -> np.ndarray:
+    """(S, 4, 4) constant-velocity guess of frame t from poses (S, F, 4, 4) of frames t-1, t-2."""
+    prev = poses[:, t - 1]
+    if t < 2:
+        return prev
+    return prev @ np.linalg.inv(poses[:, t - 2]) @ prev
+
+
+def track_groups(
+    groups: CSPGroups,
+    frames: list[FrameImages],
+    options: AlignOptions,
+    progress: Callable[[int, int], None] | None = None,
+) -> np.ndarray:
+    """(S, F, 4, 4) each group's motion from frame 0 to every frame (see the module docstring, 2)."""
+    F = len(frames)
+    poses = np.tile(np.eye(4), (groups.n, F, 1, 1))
+    for t in range(1, F):
+        starts = np.stack([poses[:, t - 1], predicted(poses, t)]) if t >= 2 else poses[None, :, 0]
+        poses[:, t] = fit_best(groups, frames[0], frames[t], starts, options).motions
+        if progress is not None:
+            progress(t, F - 1)
+    return poses
+
+
+def cluster_tracks(
+    groups: CSPGroups, tracks: np.ndarray, options: ClusterOptions
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Medoids (k,), assignment (S,) (-1: none) of the groups' tracks (S, F, 4, 4), the cluster with
+    the most groups first, and the (S, S) track distances (metres)."""
+    count, mean, second = point_moments(groups.csps.positions, groups.group, groups.n)
+    D = trajectory_distances(tracks, count, mean, second, 2 * options.outlier_distance)
+    medoids, assign = consensus_clusters(D, options.parts, options.outlier_distance)
+    return medoids, assign, D
+
+
+def fit_parts(part_csps: CSPGroups, frames: list[FrameImages], starts: np.ndarray, options: AlignOptions) -> np.ndarray:
+    """(P, F, 4, 4) each part's motion from frame 0, its frame-0 CSPs ``part_csps`` (P groups)
+    refitted in every frame from the best of the starts (K, P, F, 4, 4) there."""
+    poses = np.tile(np.eye(4), (part_csps.n, len(frames), 1, 1))
+    for t in range(1, len(frames)):
+        if len(starts) > 1:
+            cost = np.stack([group_costs(part_csps, frames[0], frames[t], s[:, t], options) for s in starts])
+            best = starts[np.argmin(cost, axis=0), np.arange(part_csps.n), t]
+        else:
+            best = starts[0, :, t]
+        poses[:, t] = fit_groups(part_csps, frames[0], frames[t], best, options).motions
+    return poses
+
+
+def reference_errors(csps: CSPSet, frames: list[FrameImages], poses: np.ndarray, options: ErrorOptions) -> np.ndarray:
+    """(P, N) median error (Eq. 5-6) of frame 0's CSPs under each part's motion (P, F, 4, 4) into
+    every other frame: ``sequence_point_errors`` of frame 0 alone."""
+    return np.stack(
+        [
+            np.median(
+                [motion_point_errors(csps, frames[0], frames[t], pose[t], options) for t in range(1, len(frames))],
+                axis=0,
+            )
+            for pose in poses
         ]
-        refit.append(one_way(union, source, target, motions[members[int(np.argmin(fit))]], options.align))
-        unions.append(union)
-    refit_motions = np.stack(refit)
-    rank = np.empty(options.parts, np.intp)
-    rank[order] = np.arange(options.parts)
-    members = np.bincount(assign, minlength=options.parts)[order]
-    return PairClusters(
-        refit_motions, members, feats, rank[assign], distinct(unions, source, target, refit_motions, options)
     )
 
 
-def distinct(
-    unions: list[CSPSet], source: FrameImages, target: FrameImages, motions: np.ndarray, options: ClusterOptions
-) -> bool:
-    """Whether every cluster moves differently from the others: the CSPs of each cluster's groups
-    have a median error under every other cluster's motion more than ``distinct_ratio`` times
-    their median error under their own (so a cluster that split one rigid part, or one fit that
-    failed on a piece the other motion explains as well, is not a part of its own)."""
-    errors = [[motion_point_errors(u, source, target, M, options.align.error_options) for M in motions] for u in unions]
-    E = np.array([[np.nanmedian(e) for e in row] for row in errors])
+def distinct(part_csps: CSPGroups, frames: list[FrameImages], poses: np.ndarray, options: ClusterOptions) -> bool:
+    """Whether every part moves differently from the others: its CSPs' median error under every
+    other part's motion is more than ``distinct_ratio`` times that under its own (so clusters that
+    split one rigid body, nothing moving, are not parts)."""
+    P = part_csps.n
+    E = np.empty((P, P))
+    for k in range(P):  # a few parts
+        rows = np.flatnonzero(part_csps.group == k)
+        E[k] = np.nanmedian(
+            reference_errors(part_csps.csps.subset(rows), frames, poses, options.align.error_options), axis=1
+        )
     own = np.diag(E).copy()
     np.fill_diagonal(E, np.inf)
     return bool((E.min(axis=1) > options.distinct_ratio * own).all())
 
 
-def chain(pair_motions: np.ndarray) -> np.ndarray:
-    """(P, F, 4, 4) poses ``X_t = M_t X_0`` from pair motions (P, F-1, 4, 4) t -> t+1."""
-    P, n = pair_motions.shape[:2]
-    poses = np.tile(np.eye(4), (P, n + 1, 1, 1))
-    for t in range(n):
-        poses[:, t + 1] = pair_motions[:, t] @ poses[:, t]
-    return poses
+def noise_floor(errors: list[np.ndarray]) -> float:
+    """The typical error of a well-explained CSP: the median over CSPs of their least error (P, N_t) per frame."""
+    least = np.concatenate([e.min(axis=0) for e in errors])
+    least = least[np.isfinite(least)]
+    return float(np.median(least)) if len(least) else 0.0
 
 
 def label_by_motions(
     csps: list[CSPSet], frames: list[FrameImages], poses: np.ndarray, rule: str, tau: float
 ) -> list[np.ndarray]:
     """Per frame (N_t,) int16 labels: Eq. 7 on each part's median error over every other frame
-    (``sequence_point_errors``), every error raised by the typical error of a well-explained CSP
-    (the median over the CSPs of their least error).
+    (``sequence_point_errors``), every error raised by ``noise_floor``.
 
     Why the floor: two motions that both explain a CSP leave it two errors at the noise level, whose
     ratio is noise too. Raised by the noise level, their ratio is near 1 and the CSP goes to
@@ -155,9 +182,7 @@ def label_by_motions(
     """
     per_part = [sequence_point_errors(csps, frames, poses[p]) for p in range(len(poses))]
     errors = [np.stack([e[t] for e in per_part]) for t in range(len(frames))]
-    least = np.concatenate([e.min(axis=0) for e in errors])
-    least = least[np.isfinite(least)]
-    floor = float(np.median(least)) if len(least) else 0.0
+    floor = noise_floor(errors)
     return [classify(e + floor, tau, rule) for e in errors]
 
 
@@ -167,30 +192,64 @@ def largest_first(labels: list[np.ndarray], P: int) -> np.ndarray:
     return np.argsort(-np.bincount(every[every >= 0], minlength=P), kind="stable")
 
 
+def part_groups(csps: CSPSet, rows: list[np.ndarray], n: int) -> CSPGroups:
+    """One group per part of at most ``n`` of its CSPs (evenly spread through ``rows``)."""
+    keep = [r[np.linspace(0, len(r) - 1, n).round().astype(np.intp)] if len(r) > n else r for r in rows]
+    return CSPGroups.of(csps, keep)
+
+
+@dataclass(frozen=True)
+class ClusteringResult:
+    """labels: per frame (N_t,) int16, part 0 the largest, NEITHER -1. poses (P, F, 4, 4) of each
+    part from frame 0 in that order. tracks (S, F, 4, 4) and assign (S,) of the groups (cluster
+    in part order, before the grow rounds). distinct: see ``distinct``."""
+
+    labels: list[np.ndarray]
+    poses: np.ndarray
+    tracks: np.ndarray
+    assign: np.ndarray
+    distinct: bool
+
+
 def motion_clustering(
     csps: list[CSPSet],
     frames: list[FrameImages],
-    pieces: list[Pieces],
+    pieces: Pieces,
     options: ClusterOptions,
     rng: np.random.Generator,
     rule: str = "ratio",
     tau: float = 0.5,
-    progress: Callable[[int, int], None] | None = None,
-) -> tuple[list[np.ndarray], np.ndarray, list[PairClusters]]:
-    """Labels per frame (N_t,) int16 (part 0 the largest, NEITHER -1), poses (P, F, 4, 4) of each
-    part from frame 0 in the same order, and each frame pair's clusters."""
-    pairs = []
-    for t in range(len(frames) - 1):
-        pairs.append(cluster_pair(csps[t], pieces[t], frames[t], frames[t + 1], options, rng))
-        if progress is not None:
-            progress(t + 1, len(frames) - 1)
-    poses = chain(np.stack([p.motions for p in pairs], axis=1))
+    progress: Callable[[str, int, int], None] | None = None,
+) -> ClusteringResult:
+    """The parts of a sequence from the motions of groups of frame 0's contour ``pieces`` (see the module docstring)."""
+    P = options.parts
+    groups = reference_groups(csps[0], pieces, options, rng)
+    tracks = track_groups(
+        groups, frames, options.align, None if progress is None else lambda d, n: progress("tracks", d, n)
+    )
+    medoids, assign, D = cluster_tracks(groups, tracks, options)
+    members = [np.flatnonzero(assign == k) for k in range(P)]
+    unions = part_groups(groups.csps, [np.flatnonzero(np.isin(groups.group, m)) for m in members], options.part_points)
+    # Starts per frame: the tracks there of the members nearest the medoid, the one that explains
+    # the whole cluster best (a member that lost its track in that frame explains only itself).
+    near = [m[np.argsort(D[medoids[k], m], kind="stable")][: options.starts] for k, m in enumerate(members)]
+    starts = np.stack([tracks[np.resize(m, options.starts)] for m in near], axis=1)  # (K, P, F, 4, 4)
+    poses = fit_parts(unions, frames, starts, options.align)
+    is_distinct = distinct(unions, frames, poses, options)
+    for _ in range(options.grow):
+        errors = reference_errors(csps[0], frames, poses, options.align.error_options)
+        won = classify(errors + noise_floor([errors]), tau, rule)
+        rows = [np.flatnonzero(won == k) for k in range(P)]
+        if min(len(r) for r in rows) < options.min_group_csps:
+            break
+        poses = fit_parts(part_groups(csps[0], rows, options.part_points), frames, poses[None], options.align)
     labels = label_by_motions(csps, frames, poses, rule, tau)
-    order = largest_first(labels, options.parts)
-    rank = np.empty(options.parts, np.int16)
-    rank[order] = np.arange(options.parts)
+    order = largest_first(labels, P)
+    rank = np.empty(P, np.int16)
+    rank[order] = np.arange(P)
     labels = [np.where(lab >= 0, rank[np.maximum(lab, 0)], NEITHER).astype(np.int16) for lab in labels]
-    return labels, poses[order], pairs
+    assign = np.where(assign >= 0, rank[np.maximum(assign, 0)], -1)
+    return ClusteringResult(labels, poses[order], tracks, assign, is_distinct)
 
 
 class MotionClusteringParams(Params):
@@ -200,17 +259,20 @@ class MotionClusteringParams(Params):
     )
     piece_length: int = Field(8, ge=1, description="contour samples per piece (x the CSP stage's step in pixels)")
     pieces_per_group: int = Field(
-        3, ge=1, description="pieces per fitted group: a seed and its nearest of other cameras"
+        6, ge=1, description="pieces per tracked group: a seed and its nearest of other cameras"
     )
-    samples: int = Field(24, ge=2, description="groups fitted per frame pair")
-    min_group_csps: int = Field(12, ge=6, description="groups with fewer CSPs are not fitted")
-    outlier_distance: float = Field(0.3, gt=0, description="6D distance past which a motion is an outlier")
+    samples: int = Field(48, ge=2, description="groups seeded in frame 0 and tracked")
+    min_group_csps: int = Field(24, ge=6, description="groups with fewer CSPs are not tracked")
+    outlier_distance: float = Field(
+        0.05, gt=0, description="metres: tracks that move the points this much apart are not one cluster"
+    )
     distinct_ratio: float = Field(
         4.0,
         gt=1,
-        description="a cluster is a part of its own where the others' motions explain its pieces this much worse",
+        description="a cluster is a part of its own where the others' motions explain its CSPs this much worse",
     )
-    levels: int = Field(2, ge=1, le=4, description="image pyramid levels of each group's alignment")
+    grow: int = Field(1, ge=0, description="rounds of refitting each part to the frame-0 CSPs it won")
+    levels: int = Field(2, ge=1, le=4, description="image pyramid levels of each motion fit")
     rule: Literal["margin", "ratio"] = Field("ratio", description="Eq. 7 rule labelling the CSPs")
     tau: float = Field(0.5, gt=0, description="Eq. 7 margin (error units) or ratio (0..1)")
     min_part_share: float = Field(
@@ -229,8 +291,11 @@ class MotionClusteringParams(Params):
         return ("dominant", "other") if self.parts == 2 else tuple(f"part{p}" for p in range(self.parts))
 
 
+NOTHING_MOVES = "nothing seems to move differently from the rest; is a part really moving against it?"
+
+
 class MotionClustering(Stage):
-    """Parts from clusters of the motions of contour pieces (paper §3.2), largest part first."""
+    """Parts from clusters of the tracks of groups of contour pieces (paper §3.2), largest part first."""
 
     kind = "initializer"
     name = "motion-clustering"
@@ -238,18 +303,15 @@ class MotionClustering(Stage):
     inputs = {"points": Port(SurfacePoints), "sequence": Port(MultiViewSequence)}
     outputs = {
         "segmentation": Port(Segmentation, "part 0 the largest, neither -1"),
-        "motions": Port(RigidMotions, "each cluster's motion from frame 0, in part order"),
+        "motions": Port(RigidMotions, "each part's motion from frame 0, in part order"),
     }
 
     def run(self, ctx: Context, points: SurfacePoints, sequence: MultiViewSequence) -> dict:
         p: MotionClusteringParams = self.params  # type: ignore[assignment]
-        F = len(sequence)
         csps, frames = sequence_inputs(points, sequence, "motion clustering")
         frames = [f.with_label(name) for f, name in zip(frames, sequence.frame_names)]
-        pieces = [
-            contour_pieces(f["camera"], f["contour"], f["contour_index"], f["positions"], p.piece_length)
-            for f in points.frames
-        ]
+        f0 = points.frames[0]
+        pieces = contour_pieces(f0["camera"], f0["contour"], f0["contour_index"], f0["positions"], p.piece_length)
         options = ClusterOptions(
             parts=p.parts,
             pieces_per_group=p.pieces_per_group,
@@ -257,29 +319,28 @@ class MotionClustering(Stage):
             min_group_csps=p.min_group_csps,
             outlier_distance=p.outlier_distance,
             distinct_ratio=p.distinct_ratio,
-            align=AlignOptions(min_csps=0, levels=p.levels),
+            grow=p.grow,
+            align=replace(ClusterOptions.align, levels=p.levels),
         )
+        where = describe_capture(sequence)
         try:
-            labels, poses, pairs = motion_clustering(
-                csps, frames, pieces, options, ctx.rng(), p.rule, p.tau, lambda d, n: ctx.progress("pairs", d, n)
-            )
+            result = motion_clustering(csps, frames, pieces, options, ctx.rng(), p.rule, p.tau, ctx.progress)
         except ValueError as exc:
-            raise StageError(str(exc)) from None
-        if not any(pair.distinct for pair in pairs):
+            raise StageError(f"{where}: {exc}") from None
+        if not result.distinct:
             raise StageError(
-                f"in none of the {F - 1} frame pairs do the {p.parts} motion clusters move differently from each "
-                f"other (each explaining its own pieces {p.distinct_ratio:g}x better than the others' motions): "
-                "nothing seems to move differently from the rest; is a part really moving against it?"
+                f"{where}: the {p.parts} motion clusters do not move differently from each other (each explaining "
+                f"its own CSPs {p.distinct_ratio:g}x better than the others' motions): {NOTHING_MOVES}"
             )
-        counts = np.bincount(np.concatenate(labels) + 1, minlength=p.parts + 1)[1:]
-        total = sum(len(lab) for lab in labels)
+        counts = np.bincount(np.concatenate(result.labels) + 1, minlength=p.parts + 1)[1:]
+        total = sum(len(lab) for lab in result.labels)
         if counts.min() < p.min_part_share * total:
             raise StageError(
-                f"the smallest of {p.parts} motion clusters explains best only {counts.min()} of {total} CSPs "
-                f"(less than min_part_share {p.min_part_share:.0%}): nothing seems to move differently from the "
-                "rest; is a part really moving against it?"
+                f"{where}: the smallest of {p.parts} motion clusters explains best only {counts.min()} of {total} "
+                f"CSPs (less than min_part_share {p.min_part_share:.0%}): {NOTHING_MOVES}"
             )
         names = p.names()
-        seg = Segmentation.for_points(points, labels, names)
+        seg = Segmentation.for_points(points, result.labels, names)
+        poses = result.poses
         motions = RigidMotions(poses, names, tuple(sequence.frame_names), 0, np.full(poses.shape[:2], np.nan))
         return {"segmentation": seg, "motions": motions}
