@@ -11,12 +11,12 @@ from kinehull.geometry.rigid import rotvec_matrix
 from kinehull.pipeline import build_pipeline
 from kinehull.runner import RunError, run_pipeline
 from kinehull_plugins.segmentation.clustering import (
-    by_size,
+    consensus_clusters,
     contour_pieces,
-    kmedoids,
-    motion_features,
     piece_groups,
+    point_moments,
     spread_seeds,
+    trajectory_distances,
 )
 
 
@@ -56,33 +56,39 @@ def test_seeds_spread_and_groups_take_the_nearest_pieces_of_other_cameras():
     np.testing.assert_array_equal(g, p.piece[[0, 1, 3]])
 
 
-def test_motion_features_measure_turns_and_shifts_about_the_centre():
-    centre, scale = np.array([1.0, 2.0, 0.0]), 0.5
-    turn = np.eye(4)
-    turn[:3, :3] = rotvec_matrix(np.array([0, 0, 0.2]))
-    turn[:3, 3] = centre - turn[:3, :3] @ centre  # about the centre: it does not move
-    shift = np.eye(4)
-    shift[:3, 3] = [0.1, 0, 0]
-    f = motion_features(np.stack([turn, shift]), centre, scale)
-    np.testing.assert_allclose(f, [[0, 0, 0.2, 0, 0, 0], [0, 0, 0, 0.2, 0, 0]], atol=1e-12)
+def test_trajectory_distances_are_the_rms_displacement_difference_over_both_groups_points():
+    rng = np.random.default_rng(2)
+    pts = [rng.normal([0, 0, 1], 0.05, (7, 3)), rng.normal([0.3, 0.1, 1], 0.05, (4, 3))]
+    group = np.repeat([0, 1], [7, 4])
+    poses = np.tile(np.eye(4), (2, 3, 1, 1))  # (S=2 groups, F=3 frames)
+    for f in range(3):
+        poses[1, f, :3, :3] = rotvec_matrix(np.array([0.1 * f, 0.2, 0]))
+        poses[1, f, :3, 3] = [0.01 * f, 0, 0.02]
+    count, mean, second = point_moments(np.concatenate(pts), group, 2)
+    np.testing.assert_array_equal(count, [7, 4])
+    D = trajectory_distances(poses, count, mean, second, clip=np.inf)
+    both = np.concatenate(pts)
+    brute = np.mean(
+        [np.sqrt((((both @ poses[1, f, :3, :3].T + poses[1, f, :3, 3]) - both) ** 2).sum(1).mean()) for f in range(3)]
+    )
+    np.testing.assert_allclose(D[0, 1], brute, rtol=1e-9)
+    np.testing.assert_allclose(D, D.T, atol=1e-12)
+    np.testing.assert_allclose(np.diag(D), 0, atol=1e-7)
+    clipped = trajectory_distances(poses, count, mean, second, clip=0.01)
+    assert clipped[0, 1] <= 0.01
 
 
-def test_kmedoids_finds_the_two_groups_despite_outliers():
+def test_consensus_clusters_give_a_small_limb_its_own_cluster():
     rng = np.random.default_rng(3)
-    body = rng.normal(0, 0.02, (20, 6))
-    limb = rng.normal(0, 0.05, (5, 6)) + [1, 0, 0, 0.5, 0, 0]
-    outliers = np.array([[0, 9.0, 0, 0, 0, 0], [0, 0, -7.0, 0, 3, 0]])
-    X = np.concatenate([body, limb, outliers])
-    medoids, assign = kmedoids(X, 2, np.random.default_rng(0), cap=0.5)
-    order = by_size(assign, 2)
-    assert set(np.flatnonzero(assign == order[0])) >= set(range(20))
-    assert set(np.flatnonzero(assign == order[1])) >= set(range(20, 25))
-    assert medoids[order[1]] in range(20, 25)
-    # With plain (uncapped) distances an outlier takes the second medoid and the limb joins the body.
-    medoids, assign = kmedoids(X, 2, np.random.default_rng(0), cap=np.inf)
-    assert (assign[20:25] == assign[0]).all()
-    with pytest.raises(ValueError, match="3 clusters from 2"):
-        kmedoids(X[:2], 3, np.random.default_rng(0), cap=1.0)
+    # 30 body tracks spread a little, 3 limb tracks far from them and near each other, 2 outliers
+    X = np.concatenate([rng.normal(0, 0.01, (30, 2)), rng.normal([1, 0], 0.01, (3, 2)), [[5.0, 5.0], [-5.0, 3.0]]])
+    D = np.linalg.norm(X[:, None] - X[None], axis=2)
+    medoids, assign = consensus_clusters(D, 2, radius=0.05)
+    assert (assign[:30] == 0).all() and (assign[30:33] == 1).all() and (assign[33:] == -1).all()
+    assert medoids[0] < 30 and 30 <= medoids[1] < 33
+    np.testing.assert_array_equal(consensus_clusters(D, 2, radius=0.05)[1], assign)  # no seed: deterministic
+    with pytest.raises(ValueError, match="1 clusters of 2 motions, fewer than 2"):
+        consensus_clusters(np.array([[0.0, 0.0], [0.0, 0.0]]), 2, radius=0.05)
 
 
 # --- the stage on studio exercises ---------------------------------------------------------------
@@ -110,7 +116,10 @@ def test_motion_clustering_segments_the_shoulder_exercise(registry, tmp_path):
 
     motion = "exercise:left_shoulder"
     result = run_pipeline(
-        build_pipeline(pipeline(motion, SOURCE), registry), tmp_path / "run", registry, log=lambda s: None
+        build_pipeline(pipeline(motion, SOURCE, {"samples": 24}), registry),
+        tmp_path / "run",
+        registry,
+        log=lambda s: None,
     )
     points, seg = result.output("csp", "points"), result.output("cluster", "segmentation")
     motions = result.output("cluster", "motions")
@@ -121,8 +130,8 @@ def test_motion_clustering_segments_the_shoulder_exercise(registry, tmp_path):
     assert (every == 0).sum() > (every == 1).sum() > 0  # part 0 is the largest
     assert motions.poses.shape == (2, 6, 4, 4) and np.allclose(motions.poses[:, 0], np.eye(4))
     s = scores(motion, points, seg)
-    # measured (6 frames, 160x120, 8 cameras): right 0.979, neither 0.075, recall 0.34 (dominant
-    # motion: 0.988, 0.053, 0.79; docs/segmentation.md)
+    # A coarse, fast setting (6 frames: the arm moves up to 68 cm between frames, far beyond what a
+    # group's track follows), so only loose bounds; the 20-frame figures are in docs/segmentation.md.
     assert s["right"] >= 0.95 and s["neither"] <= 0.12 and s["recall"] >= 0.25, s
     assert read_run(tmp_path / "run" / "run.mcap").output("cluster", "segmentation").same_as(seg)
 
@@ -176,31 +185,76 @@ def small_inputs(registry, tmp_path, motion: str, source: dict):
     return csps, [f.with_label(str(k)) for k, f in enumerate(frames)], pieces
 
 
+def test_batched_group_fits_match_the_aligner_one_group_at_a_time(registry, tmp_path):
+    from kinehull_plugins.aligner.align import AlignOptions, align_pair
+    from kinehull_plugins.aligner.csp_set import CSPSet
+    from kinehull_plugins.aligner.visibility import pair_weights
+    from kinehull_plugins.segmentation.group_fit import CSPGroups, fit_best, fit_groups, group_costs, group_weights
+
+    csps, frames, pieces = small_inputs(
+        registry, tmp_path, "exercise:left_elbow", {"frames": 2, "width": 160, "height": 120}
+    )
+    seeds = spread_seeds(pieces[0].centroid, 8, np.random.default_rng(0))
+    rows = [pieces[0].rows(g) for g in piece_groups(pieces[0], seeds, 4)]
+    groups = CSPGroups.of(csps[0], rows)
+    np.testing.assert_array_equal(groups.sizes(), [len(r) for r in rows])
+    options = AlignOptions(min_csps=0, levels=2, max_iters=15, reweights=2)
+    init = np.tile(np.eye(4), (8, 1, 1))
+    init[1, :3, 3] = [0.01, 0, 0]
+    fit = fit_groups(groups, frames[0], frames[1], init, options)
+    none = CSPSet(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, len(frames[1].cameras)), bool))
+    serial = np.stack(
+        [
+            align_pair(csps[0].subset(r), frames[0], none, frames[1], init=init[g], options=options)[0]
+            for g, r in enumerate(rows)
+        ]
+    )
+    # The same objective and minima: the batched LM pivots its steps about the moving centroid, so on
+    # the flat minimum of a small group it may stop elsewhere, but on most groups it agrees.
+    shift = np.sqrt(
+        np.bincount(groups.group, ((groups.moved(fit.motions) - groups.moved(serial)) ** 2).sum(1)) / groups.sizes()
+    )
+    assert (shift < 0.002).sum() >= 6, shift
+    costs = [group_costs(groups, frames[0], frames[1], M, options) for M in (fit.motions, serial)]
+    assert np.median(costs[0] / costs[1]) < 1.02, costs
+    for g, r in enumerate(rows):
+        w = group_weights(groups, frames[0], frames[1], fit.motions, 1.5, "transfer")[groups.group == g]
+        np.testing.assert_allclose(
+            w, pair_weights(csps[0].subset(r), frames[0], frames[1], fit.motions[g], 1.5, "transfer")
+        )
+    # Several starts: each group keeps the fit of least cost, never worse than the single start's.
+    best = fit_best(groups, frames[0], frames[1], np.stack([init, np.tile(np.eye(4), (8, 1, 1))]), options)
+    assert (best.cost <= fit.cost * (1 + 1e-9)).all()
+
+
 def test_the_same_seed_gives_the_same_parts(registry, tmp_path):
-    from kinehull_plugins.aligner.align import AlignOptions
     from kinehull_plugins.segmentation.clustering_stage import ClusterOptions, motion_clustering
 
     csps, frames, pieces = small_inputs(
-        registry, tmp_path, "exercise:left_elbow", {"frames": 3, "width": 96, "height": 72}
+        registry, tmp_path, "exercise:left_shoulder", {"frames": 3, "width": 96, "height": 72}
     )
-    options = ClusterOptions(samples=6, align=AlignOptions(min_csps=0, max_iters=10, reweights=1))
-    runs = [motion_clustering(csps, frames, pieces, options, np.random.default_rng(7)) for _ in range(2)]
-    for a, b in zip(runs[0][0], runs[1][0]):
+    options = ClusterOptions(samples=6, pieces_per_group=3, min_group_csps=12, outlier_distance=0.01)
+    runs = [motion_clustering(csps, frames, pieces[0], options, np.random.default_rng(7)) for _ in range(2)]
+    for a, b in zip(runs[0].labels, runs[1].labels):
         np.testing.assert_array_equal(a, b)
-    np.testing.assert_array_equal(runs[0][1], runs[1][1])
-    assert runs[0][1].shape == (2, 3, 4, 4)
-    np.testing.assert_array_equal(runs[0][1][:, 0], np.tile(np.eye(4), (2, 1, 1)))
-    for pair in runs[0][2]:
-        assert pair.members.sum() == len(pair.assign) and pair.members[0] >= pair.members[1]
+    np.testing.assert_array_equal(runs[0].poses, runs[1].poses)
+    np.testing.assert_array_equal(runs[0].tracks, runs[1].tracks)
+    assert runs[0].poses.shape == (2, 3, 4, 4)
+    np.testing.assert_array_equal(runs[0].poses[:, 0], np.tile(np.eye(4), (2, 1, 1)))
+    assert runs[0].tracks.shape[1:] == (3, 4, 4) and len(runs[0].assign) == len(runs[0].tracks)
 
 
 def test_nothing_moving_is_refused(registry, tmp_path):
-    raw = pipeline("turntable:5", {"frames": 3, "width": 96, "height": 72}, {"samples": 8})
+    raw = pipeline(
+        "turntable:5",
+        {"frames": 3, "width": 96, "height": 72},
+        {"samples": 6, "pieces_per_group": 3, "min_group_csps": 12},
+    )
     with pytest.raises(RunError, match="nothing seems to move differently"):
         run_pipeline(build_pipeline(raw, registry), tmp_path / "run", registry, log=lambda s: None)
 
 
 def test_too_few_contour_pieces_is_refused(registry, tmp_path):
     raw = pipeline("exercise:left_shoulder", {"frames": 2, "width": 96, "height": 72}, {"min_group_csps": 5000})
-    with pytest.raises(RunError, match="frame 000000: 0 groups of 5000\\+ CSPs .* fewer than the 2 parts"):
+    with pytest.raises(RunError, match="frame 0: 0 groups of 5000\\+ CSPs .* fewer than the 2 parts"):
         run_pipeline(build_pipeline(raw, registry), tmp_path / "run", registry, log=lambda s: None)

@@ -1,11 +1,11 @@
-"""Motion-clustering initialisation (paper §3.2): cut the silhouette contours into pieces, fit a rigid
-motion to random groups of pieces, cluster the motions, one cluster per part.
+"""Motion-clustering initialisation (paper §3.2): cut the silhouette contours into pieces, track
+groups of pieces over the sequence, cluster the tracks, one cluster per part.
 
 A piece is a run of consecutive boundary samples of one camera's contour, so its CSPs lie next to
 each other on the surface and, unless the piece straddles a joint, on one rigid part. A group is a
 seed piece and its nearest pieces seen by other cameras: several views of one patch of surface, so
 the motion fitted to it is better constrained than one piece's. Pure numpy on plain arrays; the
-alignment itself is the stage's (``clustering_stage.py``).
+fits are ``group_fit.py``'s, the stage ``clustering_stage.py``.
 """
 
 from __future__ import annotations
@@ -153,8 +153,3 @@ def consensus_clusters(distances: np.ndarray, k: int, radius: float) -> tuple[np
         assign[members] = c
         medoids.append(m)
     return np.array(medoids, np.intp), assign
-
-
-def by_size(assign: np.ndarray, k: int) -> np.ndarray:
-    """(k,) cluster indices, most members first (ties: lower index first)."""
-    return np.argsort(-np.bincount(assign, minlength=k), kind="stable")

@@ -47,18 +47,20 @@ from .point_error import motion_point_errors, sequence_point_errors
 
 @dataclass(frozen=True)
 class ClusterOptions:
-    """parts: clusters (k). pieces_per_group: pieces per fitted group. samples: groups seeded.
-    min_group_csps: smaller groups are not fitted. outlier_distance: track distance (metres) past
-    which a group counts as an outlier (``kmedoids``' cap). restarts: k-medoids starts.
-    distinct_ratio: see ``distinct``. part_points: CSPs (evenly spread) of a part's refit. grow:
-    refit-and-relabel rounds. align: how each motion is fitted (``group_fit``)."""
+    """parts: clusters (k). pieces_per_group: pieces per tracked group. samples: groups seeded.
+    min_group_csps: smaller groups are not tracked. outlier_distance: radius (metres of track
+    distance) of a cluster (``consensus_clusters``). distinct_ratio: see ``distinct``. part_points:
+    CSPs (evenly spread) of a part's refit. starts: member tracks tried as a part's start in each
+    frame. grow: refit-and-relabel rounds. align: how each motion is fitted (``group_fit``): two
+    pyramid levels, because a forearm's group tracked at full resolution alone lost its track in
+    frame 1 of the 20-frame elbow exercise (9 cm off), with the half-resolution level first it stayed
+    within 2 cm over 10 frames."""
 
     parts: int = 2
     pieces_per_group: int = 6
     samples: int = 48
     min_group_csps: int = 24
     outlier_distance: float = 0.05
-    restarts: int = 8
     distinct_ratio: float = 4.0
     part_points: int = 1000
     starts: int = 8
