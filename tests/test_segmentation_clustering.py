@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from test_segmentation_studio import MOVING, scores
+from test_segmentation_studio import scores
 
 from kinehull.geometry.rigid import rotvec_matrix
 from kinehull.pipeline import build_pipeline
@@ -134,40 +134,6 @@ def test_motion_clustering_segments_the_shoulder_exercise(registry, tmp_path):
     # group's track follows), so only loose bounds; the 20-frame figures are in docs/segmentation.md.
     assert s["right"] >= 0.95 and s["neither"] <= 0.12 and s["recall"] >= 0.25, s
     assert read_run(tmp_path / "run" / "run.mcap").output("cluster", "segmentation").same_as(seg)
-
-
-def measure() -> None:
-    """Print the figures of docs/segmentation.md (motion clustering against dominant motion):
-    ``.venv/bin/python tests/test_segmentation_clustering.py``."""
-    import sys
-    import tempfile
-    from pathlib import Path
-
-    import test_segmentation_studio as ts
-
-    from kinehull.registry import load_registry
-
-    reg = load_registry()
-    changes = [{"frames": 12}, {}, {"width": 320, "height": 240}]
-    for change in changes[int(sys.argv[1]) :] if len(sys.argv) > 1 else changes:
-        source = {**SOURCE, **change}
-        ts.SOURCE = source  # scores() renders the labels of this capture
-        for motion in MOVING:
-            for node, raw in (("init", ts.pipeline(motion)), ("cluster", pipeline(motion, source))):
-                raw["nodes"]["source"]["params"] = {**source, "motion": motion}
-                out = Path(tempfile.mkdtemp()) / "run"
-                try:
-                    r = run_pipeline(build_pipeline(raw, reg), out, reg, log=lambda s: None)
-                except RunError as exc:
-                    print(f"{node} {motion} {source}: {exc}".splitlines()[0], flush=True)
-                    continue
-                s = scores(motion, r.output("csp", "points"), r.output(node, "segmentation"))  # type: ignore[arg-type]
-                figures = ", ".join(f"{k} {v:.3f}" for k, v in s.items())
-                print(f"{node} {motion} {source}: {figures}, {r.nodes[node].wall_s:.1f} s", flush=True)
-
-
-if __name__ == "__main__":
-    measure()
 
 
 def small_inputs(registry, tmp_path, motion: str, source: dict):
