@@ -40,7 +40,7 @@ from .clustering import (
     spread_seeds,
     trajectory_distances,
 )
-from .group_fit import CSPGroups, fit_best, fit_groups, group_costs
+from .group_fit import CSPGroups, fit_best, group_costs
 from .inputs import describe_capture, sequence_inputs
 from .point_error import motion_point_errors, sequence_point_errors
 
@@ -121,16 +121,18 @@ def cluster_tracks(
 
 
 def fit_parts(part_csps: CSPGroups, frames: list[FrameImages], starts: np.ndarray, options: AlignOptions) -> np.ndarray:
-    """(P, F, 4, 4) each part's motion from frame 0, its frame-0 CSPs ``part_csps`` (P groups)
-    refitted in every frame from the best of the starts (K, P, F, 4, 4) there."""
+    """(P, F, 4, 4) each part's motion from frame 0: its frame-0 CSPs ``part_csps`` (P groups)
+    tracked frame by frame, like a group (``track_groups``), from two starts: the best of the given
+    starts (K, P, F, 4, 4) there (least cost), and the part's own pose in frame t-1 moved on at its
+    velocity. Why its own too: the members' tracks can all be lost in some frames (the elbow's
+    forearm cluster, one or two groups, lost from frame 11 on), while the part, with all its
+    members' CSPs, keeps its track."""
     poses = np.tile(np.eye(4), (part_csps.n, len(frames), 1, 1))
     for t in range(1, len(frames)):
-        if len(starts) > 1:
-            cost = np.stack([group_costs(part_csps, frames[0], frames[t], s[:, t], options) for s in starts])
-            best = starts[np.argmin(cost, axis=0), np.arange(part_csps.n), t]
-        else:
-            best = starts[0, :, t]
-        poses[:, t] = fit_groups(part_csps, frames[0], frames[t], best, options).motions
+        cost = np.stack([group_costs(part_csps, frames[0], frames[t], s[:, t], options) for s in starts])
+        given = starts[np.argmin(cost, axis=0), np.arange(part_csps.n), t]
+        tries = np.stack([given, predicted(poses, t)]) if t >= 2 else given[None]
+        poses[:, t] = fit_best(part_csps, frames[0], frames[t], tries, options).motions
     return poses
 
 
