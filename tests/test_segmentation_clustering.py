@@ -116,7 +116,7 @@ def test_motion_clustering_segments_the_shoulder_exercise(registry, tmp_path):
 
     motion = "exercise:left_shoulder"
     result = run_pipeline(
-        build_pipeline(pipeline(motion, SOURCE, {"samples": 24}), registry),
+        build_pipeline(pipeline(motion, SOURCE, {"samples": 12}), registry),
         tmp_path / "run",
         registry,
         log=lambda s: None,
@@ -130,9 +130,9 @@ def test_motion_clustering_segments_the_shoulder_exercise(registry, tmp_path):
     assert (every == 0).sum() > (every == 1).sum() > 0  # part 0 is the largest
     assert motions.poses.shape == (2, 6, 4, 4) and np.allclose(motions.poses[:, 0], np.eye(4))
     s = scores(motion, points, seg)
-    # A coarse, fast setting (6 frames: the arm moves up to 68 cm between frames, far beyond what a
-    # group's track follows), so only loose bounds; the 20-frame figures are in docs/segmentation.md.
-    assert s["right"] >= 0.95 and s["neither"] <= 0.12 and s["recall"] >= 0.25, s
+    # A coarse, fast setting (6 frames, 12 groups); the 20-frame figures are in docs/segmentation.md.
+    # measured: right 0.989, neither 0.035, recall 0.80 (22 s on the loaded 2-core machine)
+    assert s["right"] >= 0.97 and s["neither"] <= 0.08 and s["recall"] >= 0.6, s
     assert read_run(tmp_path / "run" / "run.mcap").output("cluster", "segmentation").same_as(seg)
 
 
