@@ -45,6 +45,7 @@ nav:
       - Writing a plugin: plugins.md
       - Helpers a stage uses: plugin_helpers.md
       - Architecture: architecture.md
+      - Docs that run: contributing.md
   - Reference:
       - Python API: reference/api.md
       - Artifacts: reference/artifacts.md

@@ -52,3 +52,12 @@ def toy_pipeline_file(tmp_path: Path) -> Path:
     p = tmp_path / "toy.toml"
     p.write_text(TOY_PIPELINE)
     return p
+
+
+@pytest.fixture(scope="session")
+def docs_pages(tmp_path_factory):
+    """The docs' page sessions (tests/docs_runner.py), shared by the docs and tutorial tests."""
+    import docs_runner
+
+    yield docs_runner.open_sessions(tmp_path_factory.mktemp("docs"))
+    docs_runner.close_sessions()

@@ -1,24 +1,23 @@
 """docs/tutorial.md, followed as a new user would: its step commands, in order, in a fresh folder.
 
-A step is the shell block right after a ``<!-- tutorial: step -->`` line. ``.venv/bin/kinehull``
-lines run through ``kinehull.cli.main`` (in this process: the plugins load once);
-``.venv/bin/python SCRIPT`` lines run the checkout's script in a subprocess. The tutorial must end
-with a BVH file the studio's BVH parser reads and a comparison of two variants.
+A step is the shell block right after a ``<!-- tutorial: step -->`` line. The page runs as the docs
+test runs every page (tests/docs_runner.py, in one folder, once per test session): its steps as
+written (``.venv/bin/kinehull`` lines through ``kinehull.cli.main``, in this process;
+``.venv/bin/python SCRIPT`` lines as the checkout's script in a subprocess), its other blocks at
+small settings. The tutorial must end with a BVH file the studio's BVH parser reads and a
+comparison of two variants.
 """
 
 from __future__ import annotations
 
 import re
-import shlex
-import subprocess
-import sys
 from pathlib import Path
 
+import docs_runner as dr
 import numpy as np
 import pytest
+from test_docs_examples import outcome
 
-from kinehull.cli import main
-from kinehull.recording import rrd_lock
 from kinehull_plugins.studio.bvh import parse_bvh
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -42,26 +41,14 @@ def test_the_tutorial_has_its_steps():
     assert all(line.startswith((KINEHULL, PYTHON)) for block in found for line in block)
 
 
-def run_line(line: str, capsys: pytest.CaptureFixture[str]) -> str:
-    """Run one tutorial command in the current folder; its output (the test fails on an error)."""
-    if line.startswith(KINEHULL):
-        code = main(shlex.split(line[len(KINEHULL) :]))
-        out = capsys.readouterr()
-        assert code == 0, f"{line}\nexit {code}\n{out.out[-3000:]}\n{out.err[-3000:]}"
-        return out.out
-    script, *args = shlex.split(line[len(PYTHON) :])
-    done = subprocess.run(
-        [sys.executable, str(ROOT / script), *args], capture_output=True, text=True, timeout=300, check=False
-    )
-    assert done.returncode == 0, f"{line}\nexit {done.returncode}\n{done.stdout[-3000:]}\n{done.stderr[-3000:]}"
-    return done.stdout
-
-
-def test_following_the_tutorial_reaches_a_bvh_and_a_comparison(tmp_path, monkeypatch, capsys):
-    monkeypatch.chdir(tmp_path)
-    outputs = {line: run_line(line, capsys) for block in steps(PAGE.read_text()) for line in block}
-    for rrd in tmp_path.glob("runs/**/*.rrd"):  # the rerun writers finish after their command
-        rrd_lock.wait_until_written(rrd)
+def test_following_the_tutorial_reaches_a_bvh_and_a_comparison(docs_pages):
+    for block in [b for b in dr.ALL if b.page == PAGE]:  # every block, in order, as the docs test runs them
+        result = outcome(block)
+        if block.marker == "tutorial step" and result.error is not None:
+            raise result.error
+    session = docs_pages[PAGE]
+    tmp_path = session.folder
+    dr.wait_for_recordings(tmp_path)  # the rerun writers finish after their command
 
     bvh = parse_bvh(tmp_path / "runs/tutorial/mocap/artifacts/poses.bvh")
     assert len(bvh.joints) == 9 and bvh.names[0] == "torso"
@@ -69,7 +56,7 @@ def test_following_the_tutorial_reaches_a_bvh_and_a_comparison(tmp_path, monkeyp
     assert bvh.frame_time == pytest.approx(1 / 30)
     assert (tmp_path / "runs/tutorial/mocap/artifacts/poses.trc").is_file()
 
-    compared = next(out for line, out in outputs.items() if " compare " in f" {line[len(KINEHULL) :]}")
+    compared = next(out for out in session.printed if "joint_position_mean_mm" in out and "all-at-once" in out)
     assert "all-at-once" in compared and "joint_position_mean_mm" in compared
     assert (tmp_path / "runs/tutorial/compare.rrd").stat().st_size > 0
 
