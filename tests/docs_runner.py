@@ -399,7 +399,12 @@ def small_command(argv: list[str]) -> list[str]:
         raw = read_pipeline_file(path) if path.is_file() else {}
         name = path.stem if path.parent == ROOT / "pipelines" else raw.get("pipeline", {}).get("name", "")
         sets = [argv[i + 1] for i, a in enumerate(argv[:-1]) if a == "--set"]
-        extra = [s for s in small_overrides(name, sets, "--data" in argv) if takes(raw.get("nodes", {}), sets, s)]
+        data = "--data" in argv
+        extra = [
+            s
+            for s in small_overrides(name, sets, data)
+            if data and s.startswith("source.") or takes(raw.get("nodes", {}), sets, s)  # --data: another source
+        ]
         return [*argv, *(w for item in extra for w in ("--set", item))]
     if argv[:2] == ["studio", "render"]:
         exercise = any(a.startswith("exercise:") for a in argv)

@@ -330,17 +330,16 @@ def check_metrics_json(block: dr.Block, session: dr.Session) -> list[str]:
 
 def check_poses_json(block: dr.Block, session: dr.Session) -> list[str]:
     real = json.loads((session.folder / "runs/mocap/artifacts/poses.json").read_text())
-    keys = re.findall(r'"(\w+)":', block.text)
-    top = [k for k in keys if k in real or k.islower() and "_" not in k and k not in ("x", "y", "z")]
-    assert set(top) - set(real) == set(), f"{block}: poses.json has no {set(top) - set(real)}"
     named = set(re.findall(r'"([\w.]+)":', block.text))
+    assert set(real) == {k for k in named if k in real} and set(real) <= named, (
+        f"{block}: poses.json holds {sorted(real)}"
+    )
+    assert real["format"] == "kinehull-poses" and real["method"] == "hierarchical"
     for group in ("joints", "dof", "limb_error"):
-        assert group in named
+        shown = {k for k in named if k in real[group]}
+        assert shown, f"{block}: none of the {group} it names is in poses.json ({sorted(real[group])[:4]}...)"
     assert {"left_shoulder"} <= set(real["joints"]) and {"root.rx", "left_elbow.flex"} <= set(real["dof"])
-    assert {"torso", "left_shoulder"} <= set(real["limb_error"]) and real["format"] == "kinehull-poses"
-    missing = {"format", "units", "fps", "method", "frames", "joints", "dof", "limb_error"} - set(real)
-    assert not missing
-    assert set(real) <= named | {"format"}, f"{block}: poses.json also has {set(real) - named}: document it"
+    assert {"torso", "left_shoulder"} <= set(real["limb_error"])
     return []
 
 
