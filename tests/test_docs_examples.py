@@ -460,10 +460,10 @@ def check_printed_line(block: dr.Block, session: dr.Session) -> list[str]:
 
         rrd_process.finish_in_background()
         try:
-            dr.kinehull(session, ["run", "visual_hull", "--out", "runs/printed"], str(block))
+            result = dr.call_main(dr.small_command(["run", "visual_hull", "--out", "runs/printed"]))  # not a copy
         finally:
             rrd_process.finish_in_background(False)
-        printed = "\n".join(session.printed)
+        printed = result.out + result.err
     assert re.search(pattern, printed), f"{block}: no command prints this"
     return []
 
