@@ -36,6 +36,7 @@ nav:
       - Joints: joints.md
       - Body model: body_model.md
       - Tracking and mocap exports: tracking.md
+      - "Tracker: lost limbs and bad input": tracker_recovery.md
       - Tracker speed: tracker_speed.md
       - Meshes and 4D hulls: meshes.md
       - Metrics as files: metrics_files.md
