@@ -375,3 +375,46 @@ def test_anipose_name_and_the_source_parameter_list_every_format(tmp_path):
     assert calibration.read_calibration(tmp_path).format == "pose2sim"
     choices = EasyMocapParams.model_fields["calibration"].annotation.__args__  # type: ignore[union-attr]
     assert list(choices) == [calibration.AUTO, *calibration.FORMATS]
+
+
+# ---- rotations printed to a few digits -----------------------------------------------------------
+
+
+def _middlebury_file(folder: Path, cams: list[Camera], digits: int) -> None:
+    """A Middlebury ``*_par.txt`` with R printed to ``digits`` decimals (as the dino's, ~1e-6 off
+    orthonormal), and a blank image per camera for its size."""
+    folder.mkdir(parents=True)
+    lines = [str(len(cams))]
+    for c in cams:
+        values = [*c.K.ravel(), *np.round(c.R, digits).ravel(), *c.T]
+        lines.append(f"{c.name}.png " + " ".join(f"{v:.{max(digits, 6)}f}" for v in values))
+        cv2.imwrite(str(folder / f"{c.name}.png"), np.zeros((c.height, c.width), np.uint8))
+    (folder / "rig_par.txt").write_text("\n".join(lines) + "\n")
+
+
+def _long_lenses(rig: list[Camera]) -> list[Camera]:
+    """The rig without distortion and with 20x the focal length, as the dino's 3300 px lenses: the
+    rounding of a printed rotation shows in pixels."""
+    return [Camera(c.name, c.width, c.height, c.K * [[20, 1, 1], [1, 20, 1], [1, 1, 1]], c.R, c.T) for c in rig]
+
+
+@pytest.mark.parametrize("fmt", ["pose2sim", "colmap", "metashape", "qualisys"])
+def test_printed_rotations_convert_to_formats_that_hold_exact_ones(tmp_path, rig, fmt, capsys):
+    from kinehull.cli import main
+
+    cams = _long_lenses(rig)
+    _middlebury_file(tmp_path / "src", cams, 6)
+    assert main(["calib", "convert", str(tmp_path / "src"), str(tmp_path / "out"), "--to", fmt]) == 0
+    assert "orthonormal only to their printed digits" in capsys.readouterr().out
+    printed = calibration.read_calibration(tmp_path / "src", "middlebury").cameras
+    back = calibration.read_calibration(tmp_path / "out", fmt).cameras
+    assert 1e-6 < projection_gap(printed, back) < 0.01  # the printed rotations' own rounding, no more
+
+
+def test_rotations_far_from_exact_are_refused(tmp_path, rig):
+    from kinehull.cli import main
+
+    cams = _long_lenses(rig)
+    _middlebury_file(tmp_path / "src", cams, 2)
+    assert main(["calib", "convert", str(tmp_path / "src"), str(tmp_path / "out"), "--to", "colmap"]) == 2
+    assert not (tmp_path / "out").exists()

@@ -11,12 +11,15 @@ import tempfile
 from pathlib import Path
 
 from kinehull.io import calibration
-from kinehull.io.calibration.base import projection_gap
+from kinehull.io.calibration.base import exact_rotations, projection_gap
 from kinehull.io.easymocap import camera_size
 from kinehull.io.errors import CalibrationError
 
 #: A conversion that moves a projection by more than this is a bug, not a rounding.
 ROUND_TRIP_PX = 1e-6
+#: How far the source's own printed rotations may be from exact rotations (their projections
+#: compared), for a format that can only hold exact ones to accept them.
+SOURCE_ROUNDING_PX = 0.01
 
 
 def add_calib_commands(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -60,10 +63,15 @@ def run_convert(args: argparse.Namespace) -> int:
             back = calibration.read_calibration(Path(tmp), args.to, _sizes(root)).cameras
         except CalibrationError as exc:  # name OUT, not the folder aside that is about to go
             raise CalibrationError(str(exc).replace(tmp, str(out))) from None
+        exact = exact_rotations(calib.cameras)
+        rounding = projection_gap(calib.cameras, exact)
         gap = projection_gap(calib.cameras, back)
+        if rounding <= SOURCE_ROUNDING_PX:
+            gap = min(gap, projection_gap(exact, back))
         if not gap <= ROUND_TRIP_PX:
             raise CalibrationError(
                 f"{out}: the {args.to} files would move projections by {gap:.3g} px; nothing written"
+                + (f" (the source's rotations are {rounding:.3g} px from exact ones)" if rounding > ROUND_TRIP_PX else "")
             )
         targets = [out / p.relative_to(tmp) for p in written]
         present = [str(t) for t in targets if t.exists()]
@@ -76,4 +84,9 @@ def run_convert(args: argparse.Namespace) -> int:
         f"{calib.path} ({calib.format}, {len(calib.cameras)} cameras) -> {', '.join(map(str, targets))} "
         f"({args.to}; read back within {gap:.1g} px)"
     )
+    if rounding > ROUND_TRIP_PX and projection_gap(calib.cameras, back) > ROUND_TRIP_PX:
+        print(
+            f"note: {calib.path}'s rotations are orthonormal only to their printed digits; {args.to} holds "
+            f"the nearest exact rotations, {rounding:.2g} px from the printed ones"
+        )
     return 0

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import xml.etree.ElementTree as ET
 from collections.abc import Callable, Sequence
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -84,6 +85,19 @@ def projection_gap(a: Sequence[Camera], b: Sequence[Camera], n: int = 9) -> floa
     return gap
 
 
+def nearest_rotation(R: np.ndarray) -> np.ndarray:
+    """(3, 3) -> the nearest rotation (SVD, det +1). A file that stores R as nine printed numbers
+    (Middlebury's) is orthonormal only to its printing, ~1e-6; a quaternion or a rotation vector can
+    only hold an exact rotation, and the nearest one is the honest choice."""
+    u, _, vt = np.linalg.svd(R)
+    return u @ np.diag([1.0, 1.0, np.sign(np.linalg.det(u @ vt))]) @ vt
+
+
+def exact_rotations(cameras: Sequence[Camera]) -> list[Camera]:
+    """The cameras with each R replaced by its ``nearest_rotation``."""
+    return [replace(cam, R=nearest_rotation(cam.R)) for cam in cameras]
+
+
 def quaternion_to_matrix(q: np.ndarray) -> np.ndarray:
     """q: (4,) (w, x, y, z), any norm -> (3, 3) rotation."""
     w, x, y, z = np.asarray(q, dtype=np.float64) / np.linalg.norm(q)
@@ -98,8 +112,10 @@ def quaternion_to_matrix(q: np.ndarray) -> np.ndarray:
 
 def matrix_to_quaternion(R: np.ndarray) -> np.ndarray:
     """R: (3, 3) rotation -> (4,) unit (w, x, y, z), w >= 0 (Shepperd: the largest diagonal term
-    is divided by, so no branch loses precision)."""
-    R = np.asarray(R, dtype=np.float64)
+    is divided by, so no branch loses precision). An R orthonormal only to ~1e-6 (printed digits)
+    is first made its ``nearest_rotation``, rather than letting the branch pick which of its errors
+    to keep."""
+    R = nearest_rotation(np.asarray(R, dtype=np.float64))
     t = np.trace(R)
     i = int(np.argmax([t, R[0, 0], R[1, 1], R[2, 2]]))
     if i == 0:

@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from kinehull.geometry.camera import Camera
-from kinehull.io.calibration.base import SizeLookup, checked, number, numbers, parse_xml
+from kinehull.io.calibration.base import SizeLookup, checked, exact_rotations, number, numbers, parse_xml
 from kinehull.io.errors import CalibrationError
 
 NAME = "metashape"
@@ -140,7 +140,7 @@ def write(root: Path, cameras: Sequence[Camera]) -> list[Path]:
     chunk = ET.SubElement(doc, "chunk", {"label": "kinehull", "enabled": "true"})
     sensors = ET.SubElement(chunk, "sensors", {"next_id": str(len(cameras))})
     tags = ET.SubElement(chunk, "cameras", {"next_id": str(len(cameras))})
-    for i, cam in enumerate(cameras):
+    for i, cam in enumerate(exact_rotations(cameras)):
         sensor = ET.SubElement(sensors, "sensor", {"id": str(i), "label": cam.name, "type": "frame"})
         size = {"width": str(cam.width), "height": str(cam.height)}
         ET.SubElement(sensor, "resolution", size)

@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from kinehull.geometry.camera import Camera
-from kinehull.io.calibration.base import SizeLookup, checked, number, parse_xml, plain_pinhole
+from kinehull.io.calibration.base import SizeLookup, checked, exact_rotations, number, parse_xml, plain_pinhole
 from kinehull.io.errors import CalibrationError
 
 NAME = "qualisys"
@@ -124,7 +124,7 @@ def write(root: Path, cameras: Sequence[Camera]) -> list[Path]:
     calibration = ET.Element("calibration", {"source": "kinehull", "type": "regular"})
     ET.SubElement(calibration, "results", {"min-max-diff": "0.", "std-dev": "0."})
     parent = ET.SubElement(calibration, "cameras")
-    for cam in cameras:
+    for cam in exact_rotations(cameras):
         plain_pinhole(cam, path, "a Qualisys calibration")
         if cam.dist[4] != 0:
             raise CalibrationError(
