@@ -69,9 +69,9 @@ def run_convert(args: argparse.Namespace) -> int:
         if rounding <= SOURCE_ROUNDING_PX:
             gap = min(gap, projection_gap(exact, back))
         if not gap <= ROUND_TRIP_PX:
+            inexact = f" (the source's rotations are {rounding:.3g} px from exact)" if rounding > ROUND_TRIP_PX else ""
             raise CalibrationError(
-                f"{out}: the {args.to} files would move projections by {gap:.3g} px; nothing written"
-                + (f" (the source's rotations are {rounding:.3g} px from exact ones)" if rounding > ROUND_TRIP_PX else "")
+                f"{out}: the {args.to} files would move projections by {gap:.3g} px; nothing written{inexact}"
             )
         targets = [out / p.relative_to(tmp) for p in written]
         present = [str(t) for t in targets if t.exists()]
