@@ -154,3 +154,18 @@ def test_trc_round_trip(poses, tmp_path):
     back_names, back, rate = read_trc(path)
     assert back_names == names and rate == 30.0
     np.testing.assert_allclose(back, X, atol=1e-6)
+
+
+def test_poses_json_is_strict_with_a_frame_without_a_pose(poses, tmp_path):
+    from types import SimpleNamespace
+
+    from kinehull_plugins.exporters.mocap_files import PosesJson, PosesJsonParams
+
+    params = poses.params.copy()
+    params[2] = np.nan  # the subject out of view in frame 2
+    gap = dataclasses.replace(poses, params=params)
+    PosesJson(PosesJsonParams()).run(SimpleNamespace(artifact_dir=tmp_path), gap)  # type: ignore[arg-type]
+    text = (tmp_path / "poses.json").read_text()
+    d = json.loads(text, parse_constant=lambda c: pytest.fail(f"poses.json holds {c}"))
+    assert d["dof"]["left_elbow.flex"][2] is None and d["joints"]["left_knee"][2] == [None, None, None]
+    assert d["joints"]["left_knee"][1] is not None

@@ -8,6 +8,7 @@ import numpy as np
 
 from kinehull.artifacts import Poses
 from kinehull.io.mocap_files import write_bvh, write_trc
+from kinehull.metrics_files import strict_json
 from kinehull.stage import Context, Params, Port, Stage, StageError
 from kinehull_plugins.exporters.filenames import artifact_filename
 
@@ -26,7 +27,9 @@ class PosesJson(Stage):
     outputs: dict = {}
 
     def run(self, ctx: Context, poses: Poses) -> dict:
-        (ctx.artifact_dir / self.params.filename).write_text(json.dumps(poses.to_json(), indent=1))  # type: ignore[attr-defined]
+        # strict JSON: a frame without a pose is null, not the NaN token most readers reject
+        text = json.dumps(strict_json(poses.to_json()), indent=1, allow_nan=False)
+        (ctx.artifact_dir / self.params.filename).write_text(text)  # type: ignore[attr-defined]
         return {}
 
 
