@@ -123,3 +123,27 @@ def test_prediction_spans_a_gap_at_constant_velocity():
     times = np.array([0.0, 1.0, 4.0])
     guess = _guess(poses, [0, 1], 4.0, times, poses[0], 1.0)  # two frames missing
     assert guess[3] == pytest.approx(0.04)
+
+
+def test_hinge_errors_and_curves_are_wrapped():
+    """A hinge 2 pi (or 4 pi) off the truth is the same pose: no angle error, the same curve."""
+    from kinehull_plugins.evaluation.angle_plots import joint_angles
+    from kinehull_plugins.studio.body import BODY_SHAPE
+    from kinehull_plugins.tracker.accuracy import wrap_angle_rad
+
+    tree = BODY_SHAPE
+    slices = list(tree.dof_slices().values())[2:]
+    true = np.zeros((3, tree.n_dof))
+    true[:, 3:6] = [0.1, 0.2, 1.0]
+    hinge_dofs = [slices[j].start for j in np.flatnonzero(tree.is_hinge)]
+    true[:, hinge_dofs] = np.radians(40.0)
+    est = true.copy()
+    est[0, hinge_dofs] += 2 * np.pi
+    est[1, hinge_dofs] -= 4 * np.pi
+    est[2, hinge_dofs] += np.radians(10.0) + 2 * np.pi
+    acc = pose_accuracy(tree, est, tree, true)
+    np.testing.assert_allclose(acc.angle_deg[:2][:, tree.is_hinge], 0.0, atol=1e-9)
+    np.testing.assert_allclose(acc.angle_deg[2][tree.is_hinge], 10.0, atol=1e-9)
+    curves = joint_angles(tree, est[:2]).angle_deg[:, tree.is_hinge]
+    np.testing.assert_allclose(curves, 40.0, atol=1e-9)
+    np.testing.assert_allclose(wrap_angle_rad(np.array([np.pi, -np.pi, 3 * np.pi, 0.5])), [np.pi, np.pi, np.pi, 0.5])

@@ -10,6 +10,7 @@ import numpy as np
 
 from kinehull.geometry.kinematics import KinematicTree
 from kinehull.geometry.rigid import rotation_angle_deg
+from kinehull_plugins.tracker.accuracy import wrap_angle_rad
 
 
 @dataclass(frozen=True)
@@ -31,7 +32,8 @@ def joint_angles(tree: KinematicTree, poses: np.ndarray) -> JointAngles:
     comp = np.full((len(poses), len(tree.joint_names), 3), np.nan)
     for j, sl in enumerate(list(tree.dof_slices().values())[2:]):
         if tree.is_hinge[j]:
-            angle[:, j] = np.degrees(poses[:, sl.start])  # signed: a hinge's angle, not its magnitude
+            # signed (a hinge's angle, not its magnitude) and wrapped: a hinge spun by 2 pi is the same pose
+            angle[:, j] = np.degrees(wrap_angle_rad(poses[:, sl.start]))
         else:
             comp[:, j] = np.degrees(poses[:, sl])
     return JointAngles(tree.joint_names, tree.is_hinge, angle, comp)

@@ -60,6 +60,13 @@ def _over_frames(reduce, values: np.ndarray) -> np.ndarray:
     return reduce(values[finite], axis=0)
 
 
+def wrap_angle_rad(angle: np.ndarray) -> np.ndarray:
+    """Angles (any shape, radians) wrapped to (-pi, pi]: a hinge angle 2 pi off is the same pose,
+    so its error is the wrapped difference (unwrapped, one spun hinge gave a 3781 deg RMSE)."""
+    wrapped = np.mod(angle + np.pi, 2 * np.pi) - np.pi
+    return np.where(wrapped == -np.pi, np.pi, wrapped)
+
+
 def pose_accuracy(tree: KinematicTree, est: np.ndarray, true_tree: KinematicTree, true: np.ndarray) -> PoseAccuracy:
     """est (F, n_dof) poses of ``tree`` against true (F, n_dof) poses of ``true_tree`` (same joint
     names and DOF layout; the trees' sizes may differ, as an estimated model's do)."""
@@ -74,7 +81,7 @@ def pose_accuracy(tree: KinematicTree, est: np.ndarray, true_tree: KinematicTree
     ang = rotation_angle_deg(np.swapaxes(Ra, -1, -2) @ Rb)
     slices = list(tree.dof_slices().values())[2:]
     for j in np.flatnonzero(tree.is_hinge):
-        ang[:, j] = np.degrees(np.abs(est[:, slices[j].start] - true[:, slices[j].start]))
+        ang[:, j] = np.degrees(np.abs(wrap_angle_rad(est[:, slices[j].start] - true[:, slices[j].start])))
     R0, T0 = Rotation.from_rotvec(est[:, :3]).as_matrix(), Rotation.from_rotvec(true[:, :3]).as_matrix()
     root = rotation_angle_deg(np.swapaxes(R0, -1, -2) @ T0)
     root_mm = 1000 * np.linalg.norm(est[:, 3:6] - true[:, 3:6], axis=-1)
