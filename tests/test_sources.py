@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
 from kinehull.pipeline import build_pipeline
@@ -118,3 +120,29 @@ def test_studio_render_like_a_pipeline_takes_its_source_settings():
     assert spec == want and spec.light is None and spec.frames == 3
     plain = spec_from_args(parser.parse_args(["studio", "render", "--motion", "turntable", "--out", "x"]))
     assert plain.light is not None  # without --like: the studio's own default, Lambertian
+
+
+def test_a_bvh_starting_on_its_reference_pose_is_a_warning(registry, tmp_path):
+    """cmu_01_01's source frame 0 is the T-pose; the recording starts at frame 1."""
+    import pytest
+
+    from kinehull_plugins.studio.bvh import parse_bvh, retarget
+
+    mocap = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "mocap"
+    if not (mocap / "cmu_01_01.bvh").is_file():
+        pytest.skip("../shared/data/mocap not present")
+    clip = parse_bvh(mocap / "cmu_01_01.bvh")
+    from_zero, from_one = (retarget(clip, fps=30, start=s, frames=3).fastest for s in (0, 1))
+    assert from_zero is not None and from_zero.frame == 0 and from_zero.speed_m_s > 60
+    assert from_one is not None and from_one.speed_m_s < 5
+    small = {"width": 48, "height": 36, "cameras": 2, "frames": 2, "motion": f"bvh:{mocap / 'cmu_01_01.bvh'}"}
+    raw = {
+        "nodes": {
+            "tpose": {"kind": "source", "plugin": "studio", "params": small},
+            "recorded": {"kind": "source", "plugin": "studio", "params": {**small, "start": 1}},
+        }
+    }
+    result = run_pipeline(build_pipeline(raw, registry), tmp_path / "run", registry, log=lambda s: None)
+    (line,) = result.nodes["tpose"].warnings
+    assert "BVH source frame 0 -> 1" in line and "start = 1" in line
+    assert result.nodes["recorded"].warnings == []

@@ -18,6 +18,9 @@ from kinehull_plugins.studio.texture import Light
 #: Degrees per frame above which a turntable is more than the rigid aligner follows reliably from its
 #: constant-velocity start (docs/rigid_sfs.md: 60 aligned, 90 did not; this keeps a margin).
 MAX_TURNTABLE_STEP_DEG = 45.0
+#: a BVH joint faster than this between two source frames (m/s) is no recorded motion: a body stays
+#: under ~10 (the CMU kick's foot), a leading reference pose jumps at ~80 (docs/tracker_recovery.md)
+MAX_SOURCE_SPEED_M_S = 30.0
 
 
 def turntable_step_deg(motion: str, frames: int) -> float | None:
@@ -142,4 +145,11 @@ class StudioSource(Stage):
                 "or motion = 'turntable:<degrees per frame>'"
             )
         sequence, gt = studio_outputs(p.spec())
+        jump = gt.meta["motion"].get("fastest_source_step")
+        if jump is not None and jump["speed_m_s"] > MAX_SOURCE_SPEED_M_S:
+            ctx.warn(
+                f"BVH source frame {jump['frame']} -> {jump['frame'] + 1}: {jump['joint']} moves at "
+                f"{jump['speed_m_s']:.0f} m/s, no recorded motion (a body stays under ~10); a file's first frame is "
+                "often its reference (T-)pose, which no tracker follows: set start past it (e.g. start = 1)"
+            )
         return {"sequence": sequence, "ground_truth": gt}

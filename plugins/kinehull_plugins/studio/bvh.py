@@ -377,7 +377,9 @@ def _min_rotation(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 class RetargetResult:
     """poses: (F, 22); fps of the output; source_frames: (F,) BVH frame indices used;
     target_directions: (F, 8, 3) BVH world limb-segment directions (ours: parts 1..8, world axes);
-    convention, unit (name, metres per file unit), translation_scale (metres per file unit applied)."""
+    convention, unit (name, metres per file unit), translation_scale (metres per file unit applied);
+    fastest: the fastest joint step between consecutive source frames of the span used
+    (``fastest_step``)."""
 
     poses: np.ndarray
     fps: float
@@ -386,6 +388,31 @@ class RetargetResult:
     convention: str
     unit: tuple[str, float]
     translation_scale: float
+    fastest: SourceStep | None = None
+
+
+@dataclass(frozen=True)
+class SourceStep:
+    """frame: the source frame the step starts at (to frame + 1); joint: the BVH joint's name;
+    speed_m_s: its distance over the step times the source rate (the file's metres, ``detect_unit``)."""
+
+    frame: int
+    joint: str
+    speed_m_s: float
+
+
+def fastest_step(clip: BvhClip, first: int, last: int, source_fps: float, metres_per_unit: float) -> SourceStep | None:
+    """The fastest joint between consecutive source frames first..last (None for one frame).
+
+    At the source rate a recorded body stays under ~10 m/s (the CMU kick's foot 9.8), while a
+    file's leading reference (T-)pose jumps to the first recorded frame within one source frame
+    (cmu_01_01's fingers: 81 m/s): subsampled to the output rate the two are not that apart."""
+    if last <= first:
+        return None
+    P, _ = clip.global_transforms(np.arange(first, last + 1))
+    step = np.linalg.norm(np.diff(P, axis=0), axis=-1)  # (F-1, J) file units
+    k, j = np.unravel_index(int(np.argmax(step)), step.shape)
+    return SourceStep(first + int(k), clip.names[j], float(step[k, j] * metres_per_unit * source_fps))
 
 
 def select_frames(n_frames: int, source_fps: float, fps: float | None, start: int, frames: int | None) -> np.ndarray:
@@ -495,4 +522,7 @@ def retarget(
         raise ValueError(f"center must be 'mean', 'first' or 'none', not {center!r}")
     poses[:, 3:6] = root
     poses[:, 5] -= subject.lowest_z(poses).min()  # lowest point of the clip on the ground
-    return RetargetResult(poses, src_fps if fps is None else float(fps), sel, targets, conv, unit, float(tscale))
+    fastest = fastest_step(clip, int(sel[0]), int(sel[-1]), src_fps, unit[1])
+    return RetargetResult(
+        poses, src_fps if fps is None else float(fps), sel, targets, conv, unit, float(tscale), fastest
+    )

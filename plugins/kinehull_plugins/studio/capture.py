@@ -116,6 +116,8 @@ def motion_poses(spec: StudioSpec, subject: ArticulatedHuman) -> tuple[np.ndarra
             "translation_scale": r.translation_scale,
             "source_frames": r.source_frames.tolist(),
         }
+        if r.fastest is not None:
+            info["fastest_source_step"] = asdict(r.fastest)
         return r.poses, r.fps, info
     raise ValueError(
         f"motion {spec.motion!r}: expected 'turntable[:<deg per frame>]', 'exercise:<joint>' or 'bvh:<path>'"
