@@ -76,6 +76,19 @@ def capture(clip: str, start: int, source_fps: float | None, frames: int, width:
     return cap, views
 
 
+def accuracy_row(model: TrackModel, poses: np.ndarray, cap: StudioCapture) -> dict:
+    """The table's accuracy columns for ``poses`` (F, n_dof) tracked through ``cap``."""
+    s = pose_accuracy(model.tree, poses, cap.subject.tree, cap.poses).scalars()
+    return {
+        "frames": len(cap),
+        "joint mm mean": s["joint_position_mean_mm"],
+        "worst joint mm": s["joint_position_worst_joint_mm"],
+        "max mm": s["joint_position_max_mm"],
+        "ball deg": s["ball_joint_angle_rmse_deg"],
+        "hinge deg": s["hinge_angle_rmse_deg"],
+    }
+
+
 def prep_seconds(views: list[FrameImages]) -> float:
     """Median wall time (s) of building a frame's ``FrameImages`` from 8-bit images and masks."""
     out = []
@@ -175,19 +188,12 @@ def run(quick: bool, width: int, noise: NoiseParams | None = None) -> tuple[list
         seconds = {}
         for label, options in RUNS.items():
             res = track(model, views, cap.poses[0], options)
-            acc = pose_accuracy(model.tree, res.poses, cap.subject.tree, cap.poses)
-            s = acc.scalars()
             seconds[label] = float(np.median(res.seconds[1:]))
             table.append(
                 {
                     "clip": clip.removesuffix(".bvh"),
                     "method": label,
-                    "frames": len(cap),
-                    "joint mm mean": s["joint_position_mean_mm"],
-                    "worst joint mm": s["joint_position_worst_joint_mm"],
-                    "max mm": s["joint_position_max_mm"],
-                    "ball deg": s["ball_joint_angle_rmse_deg"],
-                    "hinge deg": s["hinge_angle_rmse_deg"],
+                    **accuracy_row(model, res.poses, cap),
                     "s/frame": seconds[label],
                     "frames/s": 1 / seconds[label],
                     "evals/frame": float(res.n_evals[1:].mean()),

@@ -21,11 +21,10 @@ import time
 from collections.abc import Sequence
 
 import numpy as np
-from bench_tracker import CLIPS, METHODS, NOISY, capture  # benchmarks/ is on the path (script or run_all)
+from bench_tracker import CLIPS, METHODS, NOISY, accuracy_row, capture  # benchmarks/ is on the path (script or run_all)
 
 from kinehull_plugins.aligner.frames import FrameImages
 from kinehull_plugins.studio.capture import StudioCapture
-from kinehull_plugins.tracker.accuracy import pose_accuracy
 from kinehull_plugins.tracker.model import studio_model
 from kinehull_plugins.tracker.track import TrackOptions, track
 
@@ -61,18 +60,12 @@ def run(clips: list[str], frames: int, settings: list[str], methods: tuple[str, 
             model = studio_model(cap.subject, 400, light=cap.spec.light)
             for method in methods:
                 res = track(model, views, cap.poses[0], TrackOptions(method=method))
-                s = pose_accuracy(model.tree, res.poses, cap.subject.tree, cap.poses).scalars()
                 table.append(
                     {
                         "clip": name,
                         "setting": setting,
                         "method": method,
-                        "frames": len(cap),
-                        "joint mm mean": s["joint_position_mean_mm"],
-                        "worst joint mm": s["joint_position_worst_joint_mm"],
-                        "max mm": s["joint_position_max_mm"],
-                        "ball deg": s["ball_joint_angle_rmse_deg"],
-                        "hinge deg": s["hinge_angle_rmse_deg"],
+                        **accuracy_row(model, res.poses, cap),
                         "s/frame": float(np.median(res.seconds[1:])),
                     }
                 )
