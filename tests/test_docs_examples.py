@@ -412,7 +412,8 @@ def check_set_forms(block: dr.Block, session: dr.Session) -> list[str]:
     checked = 0
     for item in re.findall(r"^--set (\S+)", block.text, flags=re.M):
         node = item.split(".")[0]
-        hosts = [p for p in sorted(PIPELINES.glob("*.toml")) if f"[nodes.{node}]" in p.read_text()]
+        shipped = sorted(PIPELINES.glob("*.toml"))
+        hosts = shipped if node == "pipeline" else [p for p in shipped if f"[nodes.{node}]" in p.read_text()]
         errors = []
         for host in hosts:
             try:

@@ -205,3 +205,10 @@ def test_swapping_to_a_variant_with_other_ports_says_what_to_rewire(registry):
     apply_overrides(wired, ["hull.inputs.motions="])
     assert "motions" not in wired["nodes"]["hull"]["inputs"]
     build_pipeline(wired, registry)  # valid again
+
+
+def test_the_seed_is_set_like_a_parameter(registry, toy_pipeline_file):
+    p, _ = load_pipeline(toy_pipeline_file, registry, ["pipeline.seed=7"])
+    assert p.info.seed == 7
+    with pytest.raises(PipelineError, match="the pipeline table has name, description, seed"):
+        load_pipeline(toy_pipeline_file, registry, ["pipeline.sead=7"])

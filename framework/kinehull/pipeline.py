@@ -157,7 +157,7 @@ def apply_overrides(
     raw: dict[str, Any], overrides: list[str], accepts: Callable[[str, str], set[str] | None] | None = None
 ) -> list[str]:
     """Apply ``node.param=value`` / ``node.plugin=variant`` / ``node.inputs.port=src.port`` (an
-    empty ``src.port`` drops the wire) in place.
+    empty ``src.port`` drops the wire) / ``pipeline.seed=N`` in place.
 
     accepts(kind, plugin): the parameter names a variant takes (None if unknown). When a node's
     variant changes, its file parameters that the new variant does not take are dropped, with a
@@ -171,6 +171,11 @@ def apply_overrides(
         if not sep or len(path) < 2 or not all(path):
             raise PipelineError(f"--set {item!r}: expected node.param=value or node.plugin=variant")
         node_name, rest = path[0], path[1:]
+        if node_name == "pipeline" and node_name not in nodes:  # ``--set pipeline.seed=3``: the run's seed
+            if len(rest) != 1 or rest[0] not in PipelineInfo.model_fields:
+                raise PipelineError(f"--set {item!r}: the pipeline table has {', '.join(PipelineInfo.model_fields)}")
+            raw.setdefault("pipeline", {})[rest[0]] = parse_value(text.strip())
+            continue
         if node_name not in nodes:
             raise PipelineError(f"--set {item!r}: no node {node_name!r} (nodes: {', '.join(nodes)})")
         node = nodes[node_name]
