@@ -50,6 +50,13 @@ def test_upstream_shared_by_combinations_runs_once(tmp_path, registry, toy_pipel
     assert sum("replayed from" in line for line in log) == 2
 
 
+def test_a_seed_axis_runs_every_node_of_every_combination(tmp_path, registry, toy_pipeline_file):
+    s, _ = study(tmp_path / "st", registry, toy_pipeline_file, ["pipeline.seed=1,2"])
+    assert all(r["status"] == "ok" for r in s.run())
+    runs = [open_run(tmp_path / "st" / "runs" / c.name) for c in s.combos]
+    assert [r.nodes["hull"]["status"] for r in runs] == ["ok", "ok"]  # a seed reaches every node: nothing replayed
+
+
 def test_killed_halfway_then_resumed_redoes_nothing_complete(tmp_path, registry, toy_pipeline_file, monkeypatch):
     real = sweep_mod.run_pipeline
     calls = []

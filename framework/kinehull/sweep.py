@@ -208,6 +208,8 @@ class Study:
             if DATA_AXIS in keys:
                 continue
             nodes = {k.split(".")[0] for k in keys}
+            if not nodes <= set(pipeline.order):  # ``pipeline.seed``: every node sees it
+                continue
             rerun = set().union(*(pipeline.downstream(n) for n in nodes)) if nodes else set()
             if len(rerun) == len(pipeline.order):
                 continue
