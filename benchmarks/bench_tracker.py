@@ -19,7 +19,7 @@ drops; for the facing rule alone and with the capsule occlusion test (the defaul
 ``--noisy``: ``NOISY`` (silhouette boundaries jittered by 1 px, pixel noise of 3 grey levels, a
 2% per-camera colour gain, calibration off by 0.1 deg and 2 mm). Timing rows (the runs
 interleaved per clip): hierarchical per frame anchored to all-at-once, and the hierarchical fit
-with ``skip_coarse_px=0.1`` anchored to the default (every group coarse to fine); "prep s/frame"
+at its default (``skip_coarse_px=0.1``) anchored to every group coarse to fine; "prep s/frame"
 is the frame's ``FrameImages`` (distance tables), not in "s/frame". Kernel rows, per call on
 the first clip's frame 1: ``kernels.pose_rows`` (all points, 22 DOF) against
 ``FrameError.residuals`` + ``KinematicTree.chain_gradients`` (numpy), and the compiled colour
@@ -52,13 +52,13 @@ CLIPS = (
     ("cmu_martial_acrnn_04.bvh", 240, None),
     ("cmu_salsa_acrnn_10.bvh", 120, 60.0),
 )
-SKIP = "hierarchical, skip_coarse_px=0.1"
-#: label -> options: the two methods at their defaults, and the hierarchical fit skipping the
-#: coarse level where the prediction fits (off by default: it costs accuracy on the kick)
+COARSE = "hierarchical, skip_coarse_px=0"
+#: label -> options: the two methods at their defaults (which skip the coarse level where the
+#: prediction already fits), and the hierarchical fit taking every group coarse to fine
 RUNS = {
     "hierarchical": TrackOptions(),
     "all-at-once": TrackOptions(method="all-at-once"),
-    SKIP: TrackOptions(solve=SolveOptions(skip_coarse_px=0.1)),
+    COARSE: TrackOptions(solve=SolveOptions(skip_coarse_px=0.0)),
 }
 METHODS = ("hierarchical", "all-at-once")
 NOISY = NoiseParams(
@@ -204,7 +204,7 @@ def run(quick: bool, width: int, noise: NoiseParams | None = None) -> tuple[list
                     "visible dropped %": 100 * float(np.mean([d for _, d in shares[True]])),
                 }
             )
-        for stage, anchor in (("hierarchical", "all-at-once"), (SKIP, "hierarchical")):
+        for stage, anchor in (("hierarchical", "all-at-once"), ("hierarchical", COARSE)):
             timing.append(
                 {
                     "stage": f"tracker/{stage}",

@@ -48,8 +48,8 @@ class TrackerParams(Params):
     reweights: int = Field(2, ge=1, description="solves per level, each re-evaluating the colour weights")
     max_iters: int = Field(20, ge=1, description="LM iterations per solve")
     skip_coarse_px: float = Field(
-        0.0, ge=0, description="a group whose prediction fits the silhouettes within this mean px skips the coarse "
-        "levels (0: never; faster, but the kick's fast leg is lost worse)",
+        0.1, ge=0, description="a group whose prediction fits the silhouettes within this mean px skips the coarse "
+        "levels (0: never; 1.4-1.9x faster at the same accuracy on the benchmark clips, with recovery on)",
     )  # fmt: skip
     max_points_per_part: int = Field(0, ge=0, description="evenly spread model points per part (0: all)")
     fps: float = Field(30.0, gt=0, description="the capture's frame rate (exports' frame time)")

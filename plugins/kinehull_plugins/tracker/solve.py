@@ -29,7 +29,7 @@ class SolveOptions:
     levels: int = 2
     reweights: int = 2
     step_tol: float = 1e-3
-    skip_coarse_px: float = 0.0
+    skip_coarse_px: float = 0.1
     lm: LMSettings = field(default_factory=lambda: LMSettings(max_iters=20, f_tol=1e-4))
 
 
