@@ -12,6 +12,7 @@ from kinehull.artifacts import BodyModel, Metrics, MultiViewSequence, PoseOverla
 from kinehull.geometry.camera import Camera
 from kinehull.stage import Context, Params, Port, Stage, StageError
 from kinehull_plugins.tracker.groups import limbs
+from kinehull_plugins.tracker.model import evenly_spread
 
 
 class MocapViewsParams(Params):
@@ -44,7 +45,7 @@ class MocapViews(Stage):
         if len(sequence) != len(poses):
             raise StageError(f"the sequence has {len(sequence)} frames, the poses {len(poses)}")
         n: int = self.params.points_per_part  # type: ignore[attr-defined]
-        pick = [np.linspace(0, len(x) - 1, min(n, len(x))).round().astype(int) for x in model.points]
+        pick = [evenly_spread(len(x), n) for x in model.points]
         local = np.concatenate([x[i] for x, i in zip(model.points, pick)])
         part = np.repeat(np.arange(len(pick)), [len(i) for i in pick])
         T = poses.part_poses[:, part]  # (F, N, 4, 4)

@@ -100,6 +100,11 @@ class TrackModel:
         return np.einsum("nij,nj->ni", T[self.part, :3, :3], self.normals)
 
 
+def evenly_spread(count: int, n: int) -> np.ndarray:
+    """Indices of ``min(n, count)`` items evenly spread over ``count`` (the first and last included)."""
+    return np.linspace(0, count - 1, min(n, count)).round().astype(np.intp)
+
+
 def estimate_normals(points: np.ndarray, k: int = NORMAL_NEIGHBOURS) -> np.ndarray:
     """(N, 3) unit normals of a part's surface points (N, 3): the least-variance direction of each
     point's k nearest neighbours, turned away from the part's centroid.

@@ -16,7 +16,7 @@ from kinehull_plugins.aligner.lm import LMSettings
 from kinehull_plugins.studio.body import BODY_SHAPE
 
 from .inputs import MIN_VIEWS, frame_gaps, frame_numbers, name_frames, skeleton_mismatch
-from .model import TrackModel
+from .model import TrackModel, evenly_spread
 from .problem import FitOptions, Limits
 from .recovery import RecoveryOptions
 from .solve import SolveOptions
@@ -199,7 +199,7 @@ def _subsampled(model: TrackModel, n: int) -> TrackModel:
     """``n`` evenly spread points per part (all when 0 or fewer)."""
     if n <= 0:
         return model
-    pick = [np.linspace(0, len(x) - 1, min(n, len(x))).round().astype(int) for x in model.points]
+    pick = [evenly_spread(len(x), n) for x in model.points]
     return TrackModel(
         model.tree,
         tuple(x[i] for x, i in zip(model.points, pick)),

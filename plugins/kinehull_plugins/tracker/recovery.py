@@ -22,7 +22,7 @@ from scipy.spatial.transform import Rotation
 from kinehull_plugins.aligner.frames import FrameImages
 
 from .groups import Group
-from .model import TrackModel
+from .model import TrackModel, evenly_spread
 from .problem import FitOptions
 from .solve import SolveOptions, fit_frame, group_errors
 
@@ -177,7 +177,7 @@ def subsample(model: TrackModel, parts: np.ndarray, n: int) -> np.ndarray:
     out = []
     for p in parts:
         idx = np.flatnonzero(model.part == p)
-        out.append(idx[np.linspace(0, len(idx) - 1, min(n, len(idx))).round().astype(int)])
+        out.append(idx[evenly_spread(len(idx), n)])
     return np.concatenate(out)
 
 
