@@ -65,6 +65,34 @@ def test_subset_keeps_the_chosen_points_and_their_segments():
         pts.subset([np.ones(4, bool)])
 
 
+def test_a_two_cycle_is_told_from_labels_still_settling():
+    from kinehull_plugins.segmentation.em import is_two_cycle
+
+    assert is_two_cycle(36, 0, 40_000, 0.002)  # 36 CSPs flip back and forth
+    assert is_two_cycle(36, 18, 40_000, 0.002) and not is_two_cycle(36, 19, 40_000, 0.002)
+    assert not is_two_cycle(36, 0, 40_000, 0.0)  # off
+    assert not is_two_cycle(100, 0, 40_000, 0.002)  # too many to stop on
+    assert not is_two_cycle(0, 0, 40_000, 0.002)  # a fixed point is no cycle
+
+
+def test_jointed_poses_carry_the_joint_with_the_parent():
+    from scipy.spatial.transform import Rotation
+
+    from kinehull_plugins.segmentation.em import jointed_poses
+
+    rng = np.random.default_rng(0)
+    F, Y = 4, np.array([0.3, 0.1, 1.2])
+    M_A, M_B = np.tile(np.eye(4), (F, 1, 1)), np.tile(np.eye(4), (F, 1, 1))
+    M_A[:, :3, :3] = Rotation.from_rotvec(rng.normal(0, 0.05, (F, 3))).as_matrix()
+    M_B[:, :3, :3] = Rotation.from_rotvec(rng.normal(0, 0.5, (F, 3))).as_matrix()
+    M_A[:, :3, 3], M_B[:, :3, 3] = rng.normal(0, 0.02, (F, 3)), rng.normal(0, 0.1, (F, 3))
+    fixed, gap_mm = jointed_poses(M_A, M_B, Y)
+    np.testing.assert_allclose(fixed[:, :3, :3], M_B[:, :3, :3])  # the rotation is the child's own
+    np.testing.assert_allclose(fixed[:, :3, :3] @ Y + fixed[:, :3, 3], M_A[:, :3, :3] @ Y + M_A[:, :3, 3], atol=1e-12)
+    np.testing.assert_allclose(gap_mm, np.linalg.norm(fixed[:, :3, 3] - M_B[:, :3, 3], axis=1) * 1000)
+    assert gap_mm.min() > 1
+
+
 def test_scores_of_joints_and_segmentation_on_known_cases():
     e = joint_error(np.zeros(3), np.array([0.0, 0, 1]), np.array([0.003, 0.004, 0.1]), np.array([0, 0.1, -1.0]))
     assert e.centre_mm == pytest.approx(np.sqrt(0.003**2 + 0.004**2 + 0.1**2) * 1000)

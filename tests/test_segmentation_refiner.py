@@ -17,7 +17,7 @@ from kinehull.stage import Context
 from kinehull_plugins.csp.contours import contour_neighbours
 from kinehull_plugins.segmentation import NEITHER
 from kinehull_plugins.segmentation.refiner import ScrTcr, ScrTcrParams, direction_labels, frame_inputs
-from kinehull_plugins.segmentation.rules import apply_rules, spatial_coherency, temporal_consistency
+from kinehull_plugins.segmentation.rules import apply_rules, contour_window, spatial_coherency, temporal_consistency
 from kinehull_plugins.studio.truth import StudioTruth
 
 N = NEITHER
@@ -45,6 +45,30 @@ def test_scr_with_one_agreeing_neighbour_keeps_run_ends_but_not_lone_labels():
     np.testing.assert_array_equal(spatial_coherency(np.array([0, 1]), lone, agree=1), [N, N])
     with pytest.raises(ValueError, match="agree"):
         spatial_coherency(lab, ring(10), agree=3)
+
+
+def test_contour_window_walks_both_ways_and_never_lists_a_point_twice():
+    np.testing.assert_array_equal(contour_window(ring(10), 2)[0], [9, 8, 1, 2])
+    np.testing.assert_array_equal(contour_window(ring(10), 1), ring(10))
+    # a contour of 4 points and a window of 3: the walk wraps round, each other point listed once
+    w = contour_window(ring(4), 3)
+    np.testing.assert_array_equal(w[0], [3, 2, 1, -1, -1, -1])
+    assert all(set(r[r >= 0]) == set(range(4)) - {i} for i, r in enumerate(w))
+    lone = contour_neighbours(np.array([0, 1]), np.zeros(2, int), np.zeros(2, int))
+    np.testing.assert_array_equal(contour_window(lone, 2), np.full((2, 4), -1))
+
+
+def test_a_wider_scr_window_tolerates_scattered_neither_but_not_lone_labels():
+    # Eq. 7 under silhouette noise: scattered N in a run of 0s, a run of 1s, and a lone 1
+    lab = np.array([0, 0, N, 0, 0, 0, N, 0, 0, 1, 1, 1, 1, 1, 0, 0, 0, 1, 0, 0])
+    paper = spatial_coherency(lab, ring(20))
+    np.testing.assert_array_equal(paper, [0, N, N, N, 0, N, N, N, N, N, 1, 1, 1, N, N, 0, N, N, N, 0])
+    # 3 of the 4 nearest: the 0s beside one scattered N stay (1, 3, 5); the lone 1 (17) still goes
+    wide = spatial_coherency(lab, ring(20), agree=3, window=2)
+    np.testing.assert_array_equal(wide, [0, 0, N, 0, N, 0, N, N, N, N, 1, 1, 1, N, N, N, 0, N, 0, 0])
+    np.testing.assert_array_equal(spatial_coherency(lab, ring(20), agree=2, window=1), paper)
+    with pytest.raises(ValueError, match="agree"):
+        spatial_coherency(lab, ring(20), agree=5, window=2)
 
 
 def test_scr_keeps_uniform_contours_and_drops_points_without_neighbours():

@@ -11,6 +11,7 @@ from pydantic import Field
 
 from kinehull.artifacts import Metrics, MultiViewSequence, RigidMotions, Segmentation, SurfacePoints
 from kinehull.stage import Context, Params, Port, Slot, Stage, StageError
+from kinehull_plugins.joints.solve import JointSolveError, robust_joint_fit
 
 from .inputs import describe_capture, frames_subset
 from .neighbour_poses import neighbour_poses, pose_gaps
@@ -18,6 +19,8 @@ from .refiner import changes
 
 #: A frame is also re-aligned when its neighbours put the part's centroid this far (m) from its pose.
 REPAIR_M = 0.02
+#: s3/s1 under which the joint the EM holds a part to is a hinge (pipelines/joint.toml's rank_tol).
+JOINT_RANK_TOL = 0.15
 #: Rounds of re-alignment per part and iteration: a repaired frame makes a better prediction for the next.
 REPAIR_ROUNDS = 2
 
@@ -30,6 +33,13 @@ class EmParams(Params):
     count_neither: bool = Field(
         False, description="a CSP going to or from neither counts as a change (else only part-to-part changes)"
     )
+    cycle_share: float = Field(
+        0.002,
+        ge=0,
+        le=1,
+        description="stop, converged within tolerance, when at most this share of the CSPs changed and most of "
+        "them changed back to their labels of two iterations before (a 2-cycle; 0: off)",
+    )
     min_points: int = Field(10, ge=3, description="fewer CSPs of a part in a frame is an error")
     cold_iterations: int = Field(
         2, ge=1, description="iterations that align each part afresh; later ones start from its last motion"
@@ -40,6 +50,12 @@ class EmParams(Params):
         ge=0,
         description="re-align a part's frames whose pose is this far from their neighbours' prediction, "
         "from that prediction, keeping the better fit (0: off)",
+    )
+    joint_repair_mm: float = Field(
+        0.0,
+        ge=0,
+        description="re-align part q >= 1's frames that carry its joint with part 0 this far (mm) from where "
+        "part 0 does, from the jointed pose, keeping the better fit (0: off)",
     )
 
 
@@ -104,7 +120,8 @@ class Em(Stage):
         P = len(seg.part_names)
         changed: list[int] = []  # what the stopping test counts, per iteration
         relabelled: list[int] = []  # every label change, neither included
-        converged = False
+        converged = cycled = False
+        history = [seg]  # every iteration's labels, for the 2-cycle test
         motions: RigidMotions | None = None
         for k in range(p.max_iterations):
             ctx.progress("EM iterations", k, p.max_iterations)
@@ -120,6 +137,10 @@ class Em(Stage):
                 fitted: RigidMotions = out["motions"]  # type: ignore[assignment]
                 if p.repair_deg > 0 and "motions" in aligner.inputs and len(sequence) >= 3:
                     fitted = repair_part(ctx, aligner, p.aligner, fitted, part_points, sequence, p.repair_deg)
+                if p.joint_repair_mm > 0 and q > 0 and "motions" in aligner.inputs:
+                    fitted = joint_repair(
+                        ctx, aligner, p.aligner, part_motions[0], fitted, part_points, sequence, p.joint_repair_mm
+                    )
                 part_motions.append(fitted)
             motions = stack_motions(part_motions, seg.part_names)  # type: ignore[arg-type]
             out = ctx.run_stage(refiner, points=points, sequence=sequence, motions=motions, segmentation=seg)
@@ -141,23 +162,48 @@ class Em(Stage):
                 )
             ctx.record_iteration(k, {"segmentation": new, "motions": motions, "changes": change})
             seg = new
+            history = [*history[-2:], seg]
             key = "labels_changed" if p.count_neither else "parts_changed"
             changed.append(int(change.scalars[key]))
             relabelled.append(int(change.scalars["labels_changed"]))
-            if changed[-1] <= p.tol * max(sum(points.counts()), 1):
+            total = max(sum(points.counts()), 1)
+            if changed[-1] <= p.tol * total:
                 converged = True
                 break
+            if len(history) == 3 and changed[-1] <= p.cycle_share * total:
+                back = int(changes(history[0], seg, points).scalars[key])
+                if is_two_cycle(changed[-1], back, total, p.cycle_share):
+                    cycled = True
+                    ctx.warn(
+                        f"EM converged within tolerance, not to a fixed point: {changed[-1]} labels changed in "
+                        f"iteration {k}, and only {back} differ from two iterations before "
+                        f"(a 2-cycle; cycle_share={p.cycle_share})"
+                    )
+                    break
         ctx.progress("EM iterations", len(changed), p.max_iterations)
-        if not converged:
+        if not (converged or cycled):
             ctx.warn(
                 f"EM did not converge in {p.max_iterations} iterations ({changed[-1]} labels changed in the last): "
                 "the segmentation and motions of the last iteration are returned"
             )
         assert motions is not None
-        scalars = {"iterations": len(changed), "converged": float(converged), "changed_last": changed[-1]}
+        scalars = {
+            "iterations": len(changed),
+            "converged": float(converged),
+            "within_tolerance": float(cycled or (converged and changed[-1] > 0)),
+            "changed_last": changed[-1],
+        }
         arrays = {"changed": np.array(changed, dtype=np.int64), "labels_changed": np.array(relabelled, dtype=np.int64)}
         convergence = Metrics({"scalars": scalars}, arrays)
         return {"segmentation": seg, "motions": motions, "convergence": convergence}
+
+
+def is_two_cycle(changed: int, back: int, total: int, share: float) -> bool:
+    """Whether the loop goes round a 2-cycle: at most ``share`` of the ``total`` CSPs ``changed`` in
+    the last iteration, and at most half as many (``back``) differ from the labels of two iterations
+    before, so most of the last changes undid the ones before them (CSPs whose Eq. 7 margin sits at
+    ``tau``, tipped back and forth by the small changes of the motions)."""
+    return 0 < changed <= share * total and 2 * back <= changed
 
 
 def stack_motions(parts: list[RigidMotions], names: tuple[str, ...]) -> RigidMotions:
@@ -181,6 +227,45 @@ def part_motion(motions: RigidMotions, part: int) -> RigidMotions:
     )
 
 
+def realigner(ctx: Context, aligner: Stage, slot: Slot, reference: int) -> Stage | None:
+    """The aligner (made from ``slot``) set to align to frame 0 of a sub-sequence whose frame 0 is
+    ``reference``; None when it has no reference frame to move and ``reference`` is not 0."""
+    if "reference" in aligner.Params.model_fields:
+        return ctx.make_stage("aligner", Slot(plugin=slot.plugin, **{**slot.params, "reference": 0}))
+    return aligner if reference == 0 else None
+
+
+def realign_from(
+    ctx: Context,
+    aligner: Stage,
+    motions: RigidMotions,
+    guess: np.ndarray,
+    frames: np.ndarray,
+    points: SurfacePoints,
+    sequence: MultiViewSequence,
+) -> tuple[RigidMotions, int]:
+    """``motions`` (one part) with ``frames`` (K,) aligned again from ``guess`` (F, 4, 4), each kept
+    where the aligner's residual is lower than before; and how many were kept. ``aligner`` aligns to
+    frame 0 (``realigner``). No ground truth involved: the aligner's own cost decides."""
+    ref = motions.reference_frame
+    poses, residuals = motions.poses[0].copy(), motions.residuals[0].copy()
+    keep = [ref, *frames.tolist()]  # the reference first: the sub-sequence's frame 0
+    sub_points, sub_sequence = frames_subset(points, sequence, keep)
+    init = guess[keep]
+    init[0] = np.eye(4)
+    start = RigidMotions(init[None], motions.part_names, sub_points.frame_names, 0, np.full((1, len(keep)), np.nan))
+    ctx.progress(f"re-aligning {len(frames)} frame(s) of part {motions.part_names[0]!r}", 0, 1)
+    try:
+        again: RigidMotions = ctx.run_stage(aligner, points=sub_points, sequence=sub_sequence, motions=start)["motions"]  # type: ignore[assignment]
+    except StageError:
+        return motions, 0  # a frame too thin to align: keep what the first alignment found
+    better = again.residuals[0, 1:] < np.nan_to_num(residuals[frames], nan=np.inf)
+    poses[frames[better]] = again.poses[0, 1:][better]
+    residuals[frames[better]] = again.residuals[0, 1:][better]
+    out = RigidMotions(poses[None], motions.part_names, motions.frame_names, ref, residuals[None])
+    return out, int(better.sum())
+
+
 def repair_part(
     ctx: Context,
     aligner: Stage,
@@ -197,40 +282,70 @@ def repair_part(
     while its neighbours are right (20-frame elbow, albedo only: one frame 19 degrees off between
     two within 4). Every frame whose pose is more than ``min_deg`` (or ``REPAIR_M``) from what its
     neighbours predict (``neighbour_poses``) is aligned again, to the reference, from that
-    prediction; the fit of lower residual is kept. No ground truth involved: the aligner's own cost
-    decides. Frames near the prediction are not re-aligned, so a part that moves smoothly costs
-    one comparison.
+    prediction; the fit of lower residual is kept. Frames near the prediction are not re-aligned, so
+    a part that moves smoothly costs one comparison.
     """
     ref = motions.reference_frame
-    if "reference" in aligner.Params.model_fields:
-        aligner = ctx.make_stage("aligner", Slot(plugin=slot.plugin, **{**slot.params, "reference": 0}))
-    elif ref != 0:
+    again = realigner(ctx, aligner, slot, ref)
+    if again is None:
         return motions  # an aligner without a reference frame to move: nothing to repair with
-    poses, residuals = motions.poses[0].copy(), motions.residuals[0].copy()
     centre = points.frames[ref]["positions"].mean(axis=0)
     for _ in range(REPAIR_ROUNDS):
-        guess = neighbour_poses(poses, centre)
-        deg, metres = pose_gaps(poses, guess, centre)
+        guess = neighbour_poses(motions.poses[0], centre)
+        deg, metres = pose_gaps(motions.poses[0], guess, centre)
         retry = (deg > min_deg) | (metres > REPAIR_M)
         retry[ref] = False
-        frames = np.flatnonzero(retry)
-        if not len(frames):
+        if not retry.any():
             break
-        keep = [ref, *frames.tolist()]  # the reference first: the sub-sequence's frame 0
-        sub_points, sub_sequence = frames_subset(points, sequence, keep)
-        init = guess[keep]
-        init[0] = np.eye(4)
-        start = RigidMotions(init[None], motions.part_names, sub_points.frame_names, 0, np.full((1, len(keep)), np.nan))
-        ctx.progress(f"re-aligning {len(frames)} frame(s) of part {motions.part_names[0]!r}", 0, 1)
-        try:
-            again: RigidMotions = ctx.run_stage(aligner, points=sub_points, sequence=sub_sequence, motions=start)[
-                "motions"
-            ]  # type: ignore[assignment]
-        except StageError:
-            break  # a frame too thin to align: keep what the first alignment found
-        better = again.residuals[0, 1:] < np.nan_to_num(residuals[frames], nan=np.inf)
-        if not better.any():
+        motions, kept = realign_from(ctx, again, motions, guess, np.flatnonzero(retry), points, sequence)
+        if not kept:
             break
-        poses[frames[better]] = again.poses[0, 1:][better]
-        residuals[frames[better]] = again.residuals[0, 1:][better]
-    return RigidMotions(poses[None], motions.part_names, motions.frame_names, ref, residuals[None])
+    return motions
+
+
+def jointed_poses(M_A: np.ndarray, M_B: np.ndarray, joint: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The child's poses M_B (F, 4, 4) shifted so that each carries ``joint`` (3,), a reference-frame
+    point, to where the parent's M_A (F, 4, 4) does; and the shift's length per frame (F,) in mm."""
+    gap = (M_A[:, :3, :3] @ joint + M_A[:, :3, 3]) - (M_B[:, :3, :3] @ joint + M_B[:, :3, 3])
+    out = np.array(M_B, dtype=np.float64)
+    out[:, :3, 3] += gap
+    return out, np.linalg.norm(gap, axis=1) * 1000
+
+
+def joint_repair(
+    ctx: Context,
+    aligner: Stage,
+    slot: Slot,
+    parent: RigidMotions,
+    motions: RigidMotions,
+    points: SurfacePoints,
+    sequence: MultiViewSequence,
+    min_mm: float,
+) -> RigidMotions:
+    """``motions`` (one child part) with the frames that slide off its joint with ``parent`` (one
+    part) re-aligned from the jointed pose, each kept where the aligner's residual is lower.
+
+    The joint of the two motions (``robust_joint_fit``, the hinge point nearest the child's CSP
+    centroid) should move with both parts; where the child carries it more than ``min_mm`` from
+    where the parent does, the child's pose is shifted by that mismatch and aligned again from
+    there. Why: a forearm is a near-cylinder, and its alignment slides 2-15 cm along its own axis in
+    some frames with the rotation within 2 degrees; no ground truth involved.
+    """
+    ref = motions.reference_frame
+    again = realigner(ctx, aligner, slot, ref)
+    if again is None:
+        return motions
+    M_A, M_B = parent.poses[0], motions.poses[0]
+    centroid = points.frames[ref]["positions"].mean(axis=0)
+    try:
+        fit = robust_joint_fit(M_A, M_B, rank_tol=JOINT_RANK_TOL, anchor=centroid, seed=int(ctx.rng().integers(2**31)))
+    except JointSolveError:
+        return motions  # the parts hardly turn apart yet: no joint to hold the child to
+    guess, gap_mm = jointed_poses(M_A, M_B, fit.centre)
+    retry = gap_mm > min_mm
+    retry[ref] = False
+    if not retry.any():
+        return motions
+    fixed, kept = realign_from(ctx, again, motions, guess, np.flatnonzero(retry), points, sequence)
+    ctx.progress(f"part {motions.part_names[0]!r}: {kept} of {int(retry.sum())} frame(s) re-aligned at the joint", 1, 1)
+    return fixed

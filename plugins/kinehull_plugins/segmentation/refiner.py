@@ -94,8 +94,14 @@ class ScrTcrParams(Params):
     )
     tau: float = Field(10.0, ge=0, description="margin (error units) or ratio (0 < tau < 1) of Eq. 7")
     spatial: bool = Field(True, description="spatial coherency rule: contour neighbours share the label")
-    spatial_agree: Literal[1, 2] = Field(
-        2, description="SCR: how many of the two contour neighbours must share a point's label (2: the paper's)"
+    spatial_agree: int = Field(
+        2,
+        ge=1,
+        description="SCR: how many of the point's 2 * spatial_window contour neighbours must share its label "
+        "(2 of 2: the paper's)",
+    )
+    spatial_window: int = Field(
+        1, ge=1, description="SCR: contour neighbours looked at on each side of a point (1: the paper's)"
     )
     temporal: bool = Field(True, description="temporal consistency rule: the motions to t-1 and t+1 agree")
     min_relative_deg: float = Field(
@@ -136,6 +142,11 @@ class ScrTcr(Stage):
             )
         if F < 2:
             raise StageError("the refiner needs at least two frames")
+        if p.spatial_agree > 2 * p.spatial_window:
+            raise StageError(
+                f"spatial_agree {p.spatial_agree} is more than the {2 * p.spatial_window} neighbours "
+                f"of spatial_window {p.spatial_window}"
+            )
         if p.rule == "ratio" and not 0 < p.tau < 1:
             raise StageError(f"the ratio rule needs 0 < tau < 1, got {p.tau}")
         csps, frames = frame_inputs(points, sequence)
@@ -147,6 +158,7 @@ class ScrTcr(Stage):
                 p.spatial,
                 p.temporal,
                 p.spatial_agree,
+                p.spatial_window,
             )
             for d, f in zip(directions, points.frames)
         ]

@@ -10,22 +10,49 @@ import numpy as np
 from .classify import NEITHER
 
 
-def spatial_coherency(labels: np.ndarray, neighbours: np.ndarray, agree: int = 2) -> np.ndarray:
-    """(N,) int16: ``labels`` (N,) where at least ``agree`` (1 or 2) of a point's left and right
-    contour neighbours carry the same label, else NEITHER.
+def contour_window(neighbours: np.ndarray, window: int) -> np.ndarray:
+    """(N, 2 * window) int64: the rows of each point's ``window`` nearest neighbours on each side
+    along its contour, nearest first (left ones, then right ones); -1 where there is none, and for
+    a point already listed or the point itself (a contour shorter than the window wraps round).
 
     neighbours (N, 2) int: row of each point's left / right neighbour (``contour_neighbours``), -1
-    for none. With ``agree`` 2 (the paper's rule) a point without both neighbours has nothing to
-    confirm it and becomes NEITHER too.
+    for none.
+    """
+    nb = np.asarray(neighbours, dtype=np.int64)
+    if window < 1:
+        raise ValueError(f"the window must hold at least 1 neighbour a side, not {window}")
+    n = len(nb)
+    cols = []
+    for side in (0, 1):
+        at = np.arange(n)
+        for _ in range(window):
+            at = np.where(at >= 0, nb[np.maximum(at, 0), side], -1)
+            cols.append(at)
+    out = np.stack(cols, axis=1) if n else np.zeros((0, 2 * window), np.int64)
+    seen = out == np.arange(n)[:, None]
+    for j in range(1, out.shape[1]):
+        seen[:, j] |= (out[:, :j] == out[:, j : j + 1]).any(axis=1)
+    return np.where(seen, -1, out)
+
+
+def spatial_coherency(labels: np.ndarray, neighbours: np.ndarray, agree: int = 2, window: int = 1) -> np.ndarray:
+    """(N,) int16: ``labels`` (N,) where at least ``agree`` of a point's ``window`` nearest contour
+    neighbours on each side (``contour_window``) carry the same label, else NEITHER.
+
+    neighbours (N, 2) int: row of each point's left / right neighbour (``contour_neighbours``), -1
+    for none. ``window`` 1, ``agree`` 2 is the paper's rule: both neighbours agree, and a point
+    without both has nothing to confirm it. A wider window with ``agree`` below ``2 * window``
+    tolerates ``2 * window - agree`` disagreeing neighbours: under silhouette noise Eq. 7 leaves
+    scattered N labels along a contour, and the paper's rule turns each one into three.
     """
     lab = np.asarray(labels).astype(np.int16)
     nb = np.asarray(neighbours, dtype=np.int64)
     if nb.shape != (len(lab), 2):
         raise ValueError(f"neighbours are {nb.shape} for {len(lab)} labels, expected ({len(lab)}, 2)")
-    if agree not in (1, 2):
-        raise ValueError(f"agree must be 1 or 2 neighbours, not {agree}")
-    around = lab[np.where(nb >= 0, nb, 0)]
-    same = ((nb >= 0) & (around == lab[:, None])).sum(axis=1)
+    if not 1 <= agree <= 2 * window:
+        raise ValueError(f"agree must be 1 to {2 * window} neighbours (2 * window), not {agree}")
+    around = contour_window(nb, window)
+    same = ((around >= 0) & (lab[np.maximum(around, 0)] == lab[:, None])).sum(axis=1)
     return np.where(same >= agree, lab, NEITHER).astype(np.int16)
 
 
@@ -53,14 +80,18 @@ def apply_rules(
     spatial: bool = True,
     temporal: bool = True,
     agree: int = 2,
+    window: int = 1,
 ) -> np.ndarray:
     """(N,) int16 labels of one frame's points from Eq. 7's labels of each direction (see
     ``temporal_consistency``): SCR on every direction (when ``spatial``), then TCR over them (when
     ``temporal``); without TCR the first direction's labels alone.
 
-    neighbours (N, 2) and agree as for ``spatial_coherency``.
+    neighbours (N, 2), agree and window as for ``spatial_coherency``.
     """
     if not len(directions):
         raise ValueError("apply_rules needs the labels of at least one direction")
-    labs = [spatial_coherency(d, neighbours, agree) if spatial else np.asarray(d).astype(np.int16) for d in directions]
+    labs = [
+        spatial_coherency(d, neighbours, agree, window) if spatial else np.asarray(d).astype(np.int16)
+        for d in directions
+    ]
     return temporal_consistency(labs) if temporal else labs[0]
