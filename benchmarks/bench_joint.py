@@ -49,6 +49,7 @@ def figures(result: RunResult) -> dict:
     out = {k: round(float(m[k]), 2) for k in METRICS if k in m}
     out["iterations"] = int(conv["iterations"])
     out["converged"] = bool(conv["converged"])
+    out["within_tolerance"] = bool(conv.get("within_tolerance", 0.0))
     return out
 
 

@@ -86,11 +86,22 @@ def test_jointed_poses_carry_the_joint_with_the_parent():
     M_A[:, :3, :3] = Rotation.from_rotvec(rng.normal(0, 0.05, (F, 3))).as_matrix()
     M_B[:, :3, :3] = Rotation.from_rotvec(rng.normal(0, 0.5, (F, 3))).as_matrix()
     M_A[:, :3, 3], M_B[:, :3, 3] = rng.normal(0, 0.02, (F, 3)), rng.normal(0, 0.1, (F, 3))
-    fixed, gap_mm = jointed_poses(M_A, M_B, Y)
-    np.testing.assert_allclose(fixed[:, :3, :3], M_B[:, :3, :3])  # the rotation is the child's own
+    fixed, gap_mm, gap_deg = jointed_poses(M_A, M_B, Y)
+    np.testing.assert_allclose(fixed[:, :3, :3], M_B[:, :3, :3])  # a ball: the rotation is the child's own
+    np.testing.assert_allclose(gap_deg, 0, atol=1e-6)
     np.testing.assert_allclose(fixed[:, :3, :3] @ Y + fixed[:, :3, 3], M_A[:, :3, :3] @ Y + M_A[:, :3, 3], atol=1e-12)
     np.testing.assert_allclose(gap_mm, np.linalg.norm(fixed[:, :3, 3] - M_B[:, :3, 3], axis=1) * 1000)
     assert gap_mm.min() > 1
+    # a hinge about a: the child's relative rotation keeps its twist about a and loses its swing
+    a = np.array([0.0, 0.6, 0.8])
+    twist = np.array([0.1, 0.7, 1.4, -0.5])
+    swing = Rotation.from_rotvec(np.cross(a, [1.0, 0, 0]) * 0.05).as_matrix()  # 2.9 deg off the hinge
+    M_B[:, :3, :3] = M_A[:, :3, :3] @ Rotation.from_rotvec(twist[:, None] * a).as_matrix() @ swing
+    hinged, _, off = jointed_poses(M_A, M_B, Y, a)
+    rel = np.swapaxes(M_A[:, :3, :3], 1, 2) @ hinged[:, :3, :3]
+    np.testing.assert_allclose(rel, Rotation.from_rotvec(twist[:, None] * a).as_matrix(), atol=1e-3)
+    np.testing.assert_allclose(off, np.degrees(0.05 * np.linalg.norm(np.cross(a, [1.0, 0, 0]))), rtol=0.02)
+    np.testing.assert_allclose(hinged[:, :3, :3] @ Y + hinged[:, :3, 3], M_A[:, :3, :3] @ Y + M_A[:, :3, 3], atol=1e-12)
 
 
 def test_scores_of_joints_and_segmentation_on_known_cases():

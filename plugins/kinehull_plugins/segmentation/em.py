@@ -8,8 +8,10 @@ from __future__ import annotations
 
 import numpy as np
 from pydantic import Field
+from scipy.spatial.transform import Rotation
 
 from kinehull.artifacts import Metrics, MultiViewSequence, RigidMotions, Segmentation, SurfacePoints
+from kinehull.geometry.rigid import rotation_angle_deg
 from kinehull.stage import Context, Params, Port, Slot, Stage, StageError
 from kinehull_plugins.joints.solve import JointSolveError, robust_joint_fit
 
@@ -55,7 +57,10 @@ class EmParams(Params):
         0.0,
         ge=0,
         description="re-align part q >= 1's frames that carry its joint with part 0 this far (mm) from where "
-        "part 0 does, from the jointed pose, keeping the better fit (0: off)",
+        "part 0 does (or turn joint_repair_deg off its hinge), from the jointed pose, keeping the better fit (0: off)",
+    )
+    joint_repair_deg: float = Field(
+        3.0, gt=0, description="with joint_repair_mm: also re-align frames whose rotation is this far off the hinge"
     )
 
 
@@ -139,7 +144,15 @@ class Em(Stage):
                     fitted = repair_part(ctx, aligner, p.aligner, fitted, part_points, sequence, p.repair_deg)
                 if p.joint_repair_mm > 0 and q > 0 and "motions" in aligner.inputs:
                     fitted = joint_repair(
-                        ctx, aligner, p.aligner, part_motions[0], fitted, part_points, sequence, p.joint_repair_mm
+                        ctx,
+                        aligner,
+                        p.aligner,
+                        part_motions[0],
+                        fitted,
+                        part_points,
+                        sequence,
+                        p.joint_repair_mm,
+                        p.joint_repair_deg,
                     )
                 part_motions.append(fitted)
             motions = stack_motions(part_motions, seg.part_names)  # type: ignore[arg-type]
@@ -303,13 +316,26 @@ def repair_part(
     return motions
 
 
-def jointed_poses(M_A: np.ndarray, M_B: np.ndarray, joint: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The child's poses M_B (F, 4, 4) shifted so that each carries ``joint`` (3,), a reference-frame
-    point, to where the parent's M_A (F, 4, 4) does; and the shift's length per frame (F,) in mm."""
-    gap = (M_A[:, :3, :3] @ joint + M_A[:, :3, 3]) - (M_B[:, :3, :3] @ joint + M_B[:, :3, 3])
+def jointed_poses(
+    M_A: np.ndarray, M_B: np.ndarray, joint: np.ndarray, axis: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The child's poses M_B (F, 4, 4) held to its joint with the parent's M_A (F, 4, 4): each
+    carries ``joint`` (3,), a reference-frame point, to where M_A does, and with a hinge ``axis``
+    (3,) (unit, reference frame) the child's rotation relative to the parent is its twist about the
+    axis alone (its swing dropped). Returns the poses, how far each moved the joint (F,) in mm, and
+    how far each turned (F,) in degrees."""
+    R_A, R_B = M_A[:, :3, :3], M_B[:, :3, :3]
+    R = np.array(R_B, dtype=np.float64)
+    if axis is not None:
+        a = np.asarray(axis, dtype=np.float64) / np.linalg.norm(axis)
+        q = Rotation.from_matrix(np.swapaxes(R_A, 1, 2) @ R_B).as_quat()  # (x, y, z, w)
+        twist = 2 * np.arctan2(q[:, :3] @ a, q[:, 3])
+        R = R_A @ Rotation.from_rotvec(twist[:, None] * a).as_matrix()
     out = np.array(M_B, dtype=np.float64)
-    out[:, :3, 3] += gap
-    return out, np.linalg.norm(gap, axis=1) * 1000
+    out[:, :3, :3] = R
+    out[:, :3, 3] = (R_A @ joint + M_A[:, :3, 3]) - R @ joint
+    moved = np.linalg.norm((R_B @ joint + M_B[:, :3, 3]) - (R_A @ joint + M_A[:, :3, 3]), axis=1) * 1000
+    return out, moved, rotation_angle_deg(np.swapaxes(R_B, 1, 2) @ R)
 
 
 def joint_repair(
@@ -321,15 +347,19 @@ def joint_repair(
     points: SurfacePoints,
     sequence: MultiViewSequence,
     min_mm: float,
+    min_deg: float,
 ) -> RigidMotions:
-    """``motions`` (one child part) with the frames that slide off its joint with ``parent`` (one
-    part) re-aligned from the jointed pose, each kept where the aligner's residual is lower.
+    """``motions`` (one child part) with the frames that leave its joint with ``parent`` (one part)
+    re-aligned from the jointed pose (``jointed_poses``), each kept where the aligner's residual is
+    lower.
 
-    The joint of the two motions (``robust_joint_fit``, the hinge point nearest the child's CSP
-    centroid) should move with both parts; where the child carries it more than ``min_mm`` from
-    where the parent does, the child's pose is shifted by that mismatch and aligned again from
-    there. Why: a forearm is a near-cylinder, and its alignment slides 2-15 cm along its own axis in
-    some frames with the rotation within 2 degrees; no ground truth involved.
+    The joint of the two motions (``robust_joint_fit`` over all frames, the hinge point nearest the
+    child's CSP centroid) should move with both parts, and a hinge turns about its axis only. Where
+    the child carries the joint more than ``min_mm`` from where the parent does, or turns more than
+    ``min_deg`` off the hinge, it is aligned again from the jointed pose. Why: a forearm near the
+    end of a flexion is aligned 5-30 degrees off in a run of frames (40-frame elbow: frames 8-13,
+    10-16 degrees), too many neighbours at once for the repair step. No ground truth involved: the
+    aligner's own cost decides.
     """
     ref = motions.reference_frame
     again = realigner(ctx, aligner, slot, ref)
@@ -341,8 +371,8 @@ def joint_repair(
         fit = robust_joint_fit(M_A, M_B, rank_tol=JOINT_RANK_TOL, anchor=centroid, seed=int(ctx.rng().integers(2**31)))
     except JointSolveError:
         return motions  # the parts hardly turn apart yet: no joint to hold the child to
-    guess, gap_mm = jointed_poses(M_A, M_B, fit.centre)
-    retry = gap_mm > min_mm
+    guess, gap_mm, gap_deg = jointed_poses(M_A, M_B, fit.centre, fit.axis)
+    retry = (gap_mm > min_mm) | (gap_deg > min_deg)
     retry[ref] = False
     if not retry.any():
         return motions
