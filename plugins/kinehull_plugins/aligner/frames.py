@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass, field
 
 import cv2
@@ -17,8 +18,10 @@ from .projection import CameraArrays
 class FrameImages:
     """Everything the error needs from one frame's images, precomputed once.
 
-    cameras: C cameras, all of size (W, H). images: (C, H, W, 3) float32 colours 0..255.
-    masks: (C, H, W) bool silhouettes. label: names the frame in error messages.
+    cameras: C cameras, all of size (W, H). images: (C, H, W, 3) float32 colours 0..255, or uint8
+    with ``keep_uint8`` (a quarter of the memory: ``bilinear`` samples both to the same values; the
+    tracker's compiled kernels read float32). masks: (C, H, W) bool silhouettes. label: names the
+    frame in error messages.
     distance: (C, H, W) float32 ``D``, pixels to the silhouette (0 inside).
     inside_distance: (C, H, W) float32 ``D_in``, pixels to the background (0 outside).
     rig: the cameras stacked for projection. uv_max: (2,) ``(W - 1, H - 1)``, the last pixel centre.
@@ -35,16 +38,22 @@ class FrameImages:
     images: np.ndarray
     masks: np.ndarray
     label: str = ""
+    keep_uint8: bool = False
     distance: np.ndarray = field(init=False, repr=False)
     inside_distance: np.ndarray = field(init=False, repr=False)
     rig: CameraArrays = field(init=False, repr=False)
     uv_max: np.ndarray = field(init=False, repr=False)
     centres: np.ndarray = field(init=False, repr=False)
-    _pyramid: list[FrameImages] = field(init=False, repr=False, default_factory=list)
+    # The coarser levels only: a frame in its own list is a reference cycle, which only the cyclic
+    # GC frees, and every aligner run's frames stayed in memory until it ran (2.7 GB on the 20-frame
+    # elbow at 320x240, docs/aligner.md).
+    _coarser: list[FrameImages] = field(init=False, repr=False, default_factory=list)
 
     def __post_init__(self) -> None:
         cams = tuple(self.cameras)
-        images = np.asarray(self.images, dtype=np.float32)
+        images = np.asarray(self.images)
+        if not (self.keep_uint8 and images.dtype == np.uint8):
+            images = images.astype(np.float32, copy=False)
         masks = np.asarray(self.masks, dtype=bool)
         C = len(cams)
         if images.ndim != 4 or images.shape[0] != C or images.shape[3] != 3 or masks.shape != images.shape[:3]:
@@ -81,11 +90,17 @@ class FrameImages:
         return self.masks.shape[2], self.masks.shape[1]
 
     def with_label(self, label: str) -> FrameImages:
-        return FrameImages(self.cameras, self.images, self.masks, label)
+        """The same frame named ``label``: the arrays (and the pyramid built so far) are shared, not rebuilt."""
+        out = copy.copy(self)  # no __post_init__: nothing is recomputed
+        object.__setattr__(out, "label", label)
+        object.__setattr__(out, "_coarser", [f.with_label(label) for f in self._coarser])
+        return out
 
     def downsampled(self) -> FrameImages:
-        """Half resolution (cv2.pyrDown), with intrinsics scaled to match, for coarse-to-fine."""
-        imgs = np.stack([cv2.pyrDown(im) for im in self.images])
+        """Half resolution (cv2.pyrDown), with intrinsics scaled to match, for coarse-to-fine.
+
+        Its colours are float32 (pyrDown of the float32 colours), whatever this frame stores."""
+        imgs = np.stack([cv2.pyrDown(im.astype(np.float32, copy=False)) for im in self.images])
         # The mask is averaged then thresholded so that the coarse silhouette keeps its area.
         masks = np.stack([cv2.pyrDown(m.astype(np.float32)) >= 0.5 for m in self.masks])
         h, w = masks.shape[1:]
@@ -97,8 +112,6 @@ class FrameImages:
     def pyramid(self, levels: int) -> list[FrameImages]:
         """``levels`` frames, finest first (level 0 is ``self``); built once and kept, since a
         reference frame is aligned against every other frame."""
-        if not self._pyramid:
-            self._pyramid.append(self)
-        while len(self._pyramid) < levels:
-            self._pyramid.append(self._pyramid[-1].downsampled())
-        return self._pyramid[:levels]
+        while len(self._coarser) < levels - 1:
+            self._coarser.append((self._coarser[-1] if self._coarser else self).downsampled())
+        return [self, *self._coarser[: levels - 1]]

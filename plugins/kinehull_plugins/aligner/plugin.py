@@ -13,7 +13,7 @@ from kinehull_plugins.aligner.agreement import silhouette_agreement
 from kinehull_plugins.aligner.align import AlignOptions
 from kinehull_plugins.aligner.csp_set import MIN_CSPS, CSPSet
 from kinehull_plugins.aligner.error_model import DEFAULT_ALPHA, DEFAULT_TAU
-from kinehull_plugins.aligner.frames import FrameImages
+from kinehull_plugins.aligner.frame_store import frame_images
 from kinehull_plugins.aligner.sequence import align_sequence, pair_order
 
 
@@ -76,10 +76,7 @@ class TemporalSfsLm(Stage):
             if 0 < p.max_points < len(keep):
                 keep = np.sort(rng.choice(keep, p.max_points, replace=False))
             csps.append(CSPSet(f["positions"][keep], f["colors"][keep], f["visible"][keep]))
-        frames = []
-        for k, name in enumerate(sequence.frame_names):
-            views = sequence.frame(k)
-            frames.append(FrameImages(sequence.rig.cameras, np.stack(views.images), np.stack(views.masks), name))
+        frames = [frame_images(sequence, k) for k in range(F)]
         try:
             poses, infos = align_sequence(
                 csps,

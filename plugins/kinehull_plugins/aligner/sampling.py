@@ -18,6 +18,7 @@ class Samples:
 def bilinear(table: np.ndarray, cam_index: np.ndarray, uv: np.ndarray, derivative: bool = True) -> Samples:
     """Bilinear samples of a (C, H, W, K) table (or (C, H, W), as K = 1) at P points.
 
+    table: float32, float64 or uint8 (sampled as float32: the same values as its float32 copy).
     cam_index: (P,) int camera of each sample; uv: (P, 2) pixels (finite). ``uv`` is clamped to the
     image and a clamped axis gets derivative 0 (callers extend values beyond the image themselves).
     The derivative is that of the bilinear interpolant itself, so analytic and finite-difference
@@ -41,6 +42,9 @@ def bilinear(table: np.ndarray, cam_index: np.ndarray, uv: np.ndarray, derivativ
         fx, fy = fx[:, None], fy[:, None]
     v00, v01 = flat.take(base, axis=0), flat.take(base + 1, axis=0)
     v10, v11 = flat.take(base + W, axis=0), flat.take(base + W + 1, axis=0)
+    if flat.dtype == np.uint8:
+        # As float32 (exact for 0..255): the same arithmetic, so the same values, as a float32 table.
+        v00, v01, v10, v11 = (a.astype(np.float32) for a in (v00, v01, v10, v11))
     d_top, d_bottom = v01 - v00, v11 - v10
     top = v00 + fx * d_top
     bottom = v10 + fx * d_bottom

@@ -11,6 +11,7 @@ from pydantic import Field
 
 from kinehull.artifacts import Metrics, MultiViewSequence, RigidMotions, Segmentation, SurfacePoints
 from kinehull.stage import Context, Params, Port, Slot, Stage, StageError
+from kinehull_plugins.aligner.frame_store import shared_frames
 
 from .inputs import describe_capture, frames_subset
 from .neighbour_poses import neighbour_poses, pose_gaps
@@ -86,6 +87,13 @@ class Em(Stage):
     }
 
     def run(self, ctx: Context, points: SurfacePoints, sequence: MultiViewSequence, segmentation: Segmentation) -> dict:
+        # Every part's alignment, repair and re-labelling reads the same frames: built once, not per sub-stage run.
+        with shared_frames():
+            return self._iterate(ctx, points, sequence, segmentation)
+
+    def _iterate(
+        self, ctx: Context, points: SurfacePoints, sequence: MultiViewSequence, segmentation: Segmentation
+    ) -> dict:
         p: EmParams = self.params  # type: ignore[assignment]
         if len(points) != len(sequence):
             raise StageError(f"{len(points)} frames of points for a sequence of {len(sequence)} frames")

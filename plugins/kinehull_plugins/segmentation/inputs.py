@@ -4,22 +4,17 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-import numpy as np
-
 from kinehull.artifacts import InMemoryFrames, MultiViewSequence, SurfacePoints
 from kinehull.stage import StageError
 from kinehull_plugins.aligner.csp_set import CSPSet
+from kinehull_plugins.aligner.frame_store import frame_images
 from kinehull_plugins.aligner.frames import FrameImages
 
 
 def frame_inputs(points: SurfacePoints, sequence: MultiViewSequence) -> tuple[list[CSPSet], list[FrameImages]]:
     """Per frame, the CSPs and the images that the error model (``part_point_errors``) takes."""
     csps = [CSPSet(f["positions"], f["colors"], f["visible"]) for f in points.frames]
-    frames = []
-    for k, name in enumerate(sequence.frame_names):
-        views = sequence.frame(k)
-        frames.append(FrameImages(sequence.rig.cameras, np.stack(views.images), np.stack(views.masks), name))
-    return csps, frames
+    return csps, [frame_images(sequence, k) for k in range(len(sequence))]
 
 
 def describe_capture(sequence: MultiViewSequence) -> str:
