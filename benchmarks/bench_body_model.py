@@ -3,6 +3,8 @@ and the model's accuracy, with EM and with EM replaced by the studio's truth (``
 
     .venv/bin/python benchmarks/bench_body_model.py                     # 8 cameras 320x240, 20 frames
     .venv/bin/python benchmarks/bench_body_model.py --frames 16 --size 320x240 --variants em studio-truth
+    .venv/bin/python benchmarks/bench_body_model.py --variants em \
+        --set source.noise.boundary_jitter_px=1 --set source.noise.image_sigma=3   # the noisy settings
 
 rows(quick): the studio-truth variant at 160x120, 6 frames (the anchor is the same run: no older
 builder to compare with); the full rows put EM against the studio-truth anchor, ratio < 1 being
@@ -26,10 +28,11 @@ from kinehull.runner import run_pipeline
 PIPELINE = Path(__file__).resolve().parents[1] / "pipelines" / "body_model.toml"
 
 
-def run_model(frames: int, size: str, variant: str) -> dict:
-    """One run of the body-model pipeline; its node times, per-exercise seconds and metrics."""
+def run_model(frames: int, size: str, variant: str, extra: list[str] | None = None) -> dict:
+    """One run of the body-model pipeline (``extra``: more overrides); its node times, per-exercise
+    seconds, the model node's peak memory and metrics."""
     w, h = size.split("x")
-    overrides = [f"source.frames={frames}", f"source.width={w}", f"source.height={h}"]
+    overrides = [f"source.frames={frames}", f"source.width={w}", f"source.height={h}", *(extra or [])]
     if variant != "em":
         overrides.append(f"model.segmentation.plugin={variant}")
     registry = load_registry()
@@ -43,6 +46,7 @@ def run_model(frames: int, size: str, variant: str) -> dict:
     return {
         "total_s": total,
         "model_s": result.nodes["model"].wall_s,
+        "model_peak_mb": result.nodes["model"].peak_mb,
         "exercise_s": [m.scalars["seconds"] for m in timing],  # type: ignore[attr-defined]
         "scalars": metrics.scalars,  # type: ignore[union-attr]
         "table": metrics.meta.get("table", ""),  # type: ignore[union-attr]
@@ -90,12 +94,16 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=20)
     ap.add_argument("--size", default="320x240")
     ap.add_argument("--variants", nargs="+", default=["studio-truth", "em"], help="em and/or studio-truth")
+    ap.add_argument("--set", dest="overrides", action="append", default=[], help="pipeline override, repeatable")
     args = ap.parse_args()
     runs = {}
     for v in args.variants:
-        runs[v] = r = run_model(args.frames, args.size, v)
+        runs[v] = r = run_model(args.frames, args.size, v, args.overrides)
         per = ", ".join(f"{s:.1f}" for s in r["exercise_s"])
-        print(f"\n{v}: {args.size}, {args.frames} frames: {r['total_s']:.1f} s in all, model {r['model_s']:.1f} s")
+        print(
+            f"\n{v}: {args.size}, {args.frames} frames {' '.join(args.overrides)}: {r['total_s']:.1f} s in all, "
+            f"model {r['model_s']:.1f} s, model peak {r['model_peak_mb']:.0f} MB"
+        )
         print(f"  per exercise (s): {per}")
         print(r["table"])
     print(f"\n{'stage':<44} {'size':<28} {'time s':>8} {'anchor s':>9} {'ratio':>6}")

@@ -2,8 +2,9 @@
 shared its frames (``ANCHOR_REV``), measured in the same run.
 
 Each run is a fresh process, so that its peak is its own: the runner's per-node peak resident set
-(VmHWM, reset before every node) of the ``em`` node, its wall time, the whole process's peak and
-its CPU time, and the joint figures (which must not change). The anchor runs the same pipeline on
+(VmHWM, reset before every node) of the ``em`` node, its wall and CPU time, the largest node peak,
+the process's CPU time, and the joint figures (which must not change). The row's time is the EM's
+CPU time (wall time on the shared machine is noise). The anchor runs the same pipeline on
 the sources of ``ANCHOR_REV`` (``git archive`` into a temporary folder, put first on PYTHONPATH).
 
     .venv/bin/python benchmarks/bench_em_memory.py                  # 320x240, 20 frames, new and anchor
@@ -16,7 +17,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import resource
 import subprocess
 import sys
 import tarfile
@@ -33,19 +33,33 @@ FULL = ["source.frames=20"]
 
 
 def child(overrides: list[str]) -> dict:
-    """One joint pipeline run in this process: the EM's peak and time, the figures."""
+    """One joint pipeline run in this process: the EM's peak, wall and CPU time, the figures."""
     sys.path.insert(0, str(HERE))
     import bench_joint
 
+    from kinehull.pipeline import load_pipeline
+    from kinehull.registry import load_registry
+    from kinehull.runner import run_pipeline
+
+    cpu: dict[str, float] = {}  # CPU time at each node's start and end (the runner logs both)
+
+    def log(line: str) -> None:
+        if line.startswith("node 'em'") and line.endswith("running"):
+            cpu["start"] = time.process_time()
+        elif "start" in cpu and "end" not in cpu and line.lstrip().startswith("done in"):
+            cpu["end"] = time.process_time()
+
     t0 = time.process_time()
-    result = bench_joint.run(overrides)
+    registry = load_registry()
+    pipeline, _ = load_pipeline(bench_joint.PIPELINE, registry, overrides)
+    result = run_pipeline(pipeline, Path(tempfile.mkdtemp()) / "run", registry, log=log)
     em = result.nodes["em"]
     return {
         "em_peak_mb": round(em.peak_mb),
         "em_s": round(em.wall_s, 1),
+        "em_cpu_s": round(cpu["end"] - cpu["start"], 1),
         "max_node_peak_mb": round(max(n.peak_mb for n in result.nodes.values())),
         "cpu_s": round(time.process_time() - t0, 1),
-        "children_cpu_s": round(resource.getrusage(resource.RUSAGE_CHILDREN).ru_utime, 1),
         "figures": bench_joint.figures(result),
     }
 
@@ -76,12 +90,12 @@ def row(size: str, new: dict, old: dict | None, rev: str) -> dict:
         note += f" vs {old['em_peak_mb']} MB ({old['em_peak_mb'] / new['em_peak_mb']:.2f}x less)"
         note += "; figures equal" if new["figures"] == old["figures"] else "; FIGURES DIFFER"
     return {
-        "stage": "joint pipeline: em node",
+        "stage": "joint pipeline: em node, CPU",
         "size": size,
-        "time_s": new["em_s"],
+        "time_s": new["em_cpu_s"],
         "anchor": f"em before the shared frames ({rev})" if old else "",
-        "anchor_time_s": old["em_s"] if old else None,
-        "ratio": old["em_s"] / new["em_s"] if old else None,
+        "anchor_time_s": old["em_cpu_s"] if old else None,
+        "ratio": old["em_cpu_s"] / new["em_cpu_s"] if old else None,
         "peak_mb": new["em_peak_mb"],
         "anchor_peak_mb": old["em_peak_mb"] if old else None,
         "memory_ratio": old["em_peak_mb"] / new["em_peak_mb"] if old else None,
@@ -120,7 +134,7 @@ def main() -> None:
         print(f"  new:    {r['new']}")
         if r["old"] is not None:
             print(f"  anchor: {r['old']}")
-            print(f"  EM peak memory ratio (anchor / new): {r['memory_ratio']:.2f}; time ratio {r['ratio']:.2f}")
+            print(f"  EM peak memory ratio (anchor / new): {r['memory_ratio']:.2f}; CPU time ratio {r['ratio']:.2f}")
 
 
 if __name__ == "__main__":
