@@ -75,6 +75,30 @@ def test_pose_rows_match_the_error_model(scene, compact):
     np.testing.assert_allclose(J, J_ref, rtol=1e-9, atol=1e-7 * np.abs(J_ref).max())
 
 
+@pytest.mark.parametrize("loss", ["cauchy", "linear", "huber", "soft_l1", "arctan"])
+def test_normal_equations_match_the_robust_rows(scene, loss):
+    """The compiled normal equations (``PoseProblem.normal``: robust loss and ``JᵀJ`` summed per
+    point, no J) equal the rows and Jacobian of ``evaluate`` through ``lm.robustify``, soft limits
+    included, for every loss; all-at-once and a limb's DOF."""
+    from kinehull_plugins.aligner.lm import robustify
+
+    cap, frames, model = scene
+    pose = cap.poses[2] + np.random.default_rng(4).normal(0, 0.05, 22)
+    pose[3] += 0.3  # some projections leave some images
+    limits = Limits(np.array([9, 13]), np.radians([-5.0, -5.0]), np.radians([5.0, 5.0]))
+    options = FitOptions(loss=loss, limits=limits)
+    for dofs in (np.arange(22), np.arange(6, 10)):
+        prob = PoseProblem(model, frames[2], pose, dofs, np.arange(len(model)), options)
+        x = prob.x0 + 0.01
+        r, J = robustify(*prob.evaluate(x), loss, options.f_scale)
+        cost, A, g = prob.normal(x)
+        n_lim = len(prob.lim_col)
+        assert n_lim and np.abs(r[-n_lim:]).max() > 0  # a limit is active
+        np.testing.assert_allclose(cost, r @ r, rtol=1e-10)
+        np.testing.assert_allclose(A, J.T @ J, rtol=1e-9, atol=1e-10 * np.abs(A).max())
+        np.testing.assert_allclose(g, J.T @ r, rtol=1e-9, atol=1e-10 * np.abs(g).max())
+
+
 @pytest.mark.parametrize("occlusion", [True, False])
 def test_colour_weights_match_the_numpy_rules(scene, occlusion):
     """The compiled colour weights of a solve equal the facing rule, the capsule test and the

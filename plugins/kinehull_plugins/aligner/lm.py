@@ -72,7 +72,22 @@ class LMResult:
 def levenberg_marquardt(
     fun: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]], x0: np.ndarray, settings: LMSettings = LMSettings()
 ) -> LMResult:
-    """Minimise ``sum(r(x)**2)``; ``fun(x)`` returns r (m,) and J (m, n) at x.
+    """Minimise ``sum(r(x)**2)``; ``fun(x)`` returns r (m,) and J (m, n) at x
+    (``levenberg_marquardt_normal`` on ``(r·r, JᵀJ, Jᵀr)``)."""
+
+    def normal(x: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+        r, J = fun(x)
+        return float(r @ r), J.T @ J, J.T @ r
+
+    return levenberg_marquardt_normal(normal, x0, settings)
+
+
+Normal = Callable[[np.ndarray], tuple[float, np.ndarray, np.ndarray]]  # x -> cost, JᵀJ, Jᵀr
+
+
+def levenberg_marquardt_normal(fun: Normal, x0: np.ndarray, settings: LMSettings = LMSettings()) -> LMResult:
+    """Minimise a least-squares cost given its normal equations: ``fun(x)`` returns the cost
+    ``sum r²``, ``JᵀJ`` (n, n) and ``Jᵀr`` (n,) at x (a caller that accumulates them never forms J).
 
     Marquardt damping ``(JᵀJ + λ diag JᵀJ) δ = -Jᵀr`` with Nielsen's update of λ from the ratio of
     actual to predicted decrease. Stops when a step is shorter than ``x_tol`` or the decrease that
@@ -80,10 +95,9 @@ def levenberg_marquardt(
     evaluation (the point of the test: without it the tail is a string of rejected, ever shorter steps).
     """
     x = np.asarray(x0, dtype=np.float64).copy()
-    r, J = fun(x)
-    cost = initial = float(r @ r)
+    cost, A, g = fun(x)
+    initial = cost
     n_evals, lam, nu, converged = 1, settings.lambda0, 2.0, False
-    A, g = J.T @ J, J.T @ r
     for _ in range(settings.max_iters):
         d = np.diag(A)
         try:
@@ -94,13 +108,11 @@ def levenberg_marquardt(
         if predicted <= settings.f_tol * cost or np.linalg.norm(step) < settings.x_tol:
             converged = True
             break
-        r_new, J_new = fun(x + step)
+        new, A_new, g_new = fun(x + step)
         n_evals += 1
-        new = float(r_new @ r_new)
         rho = (cost - new) / predicted
         if rho > 0:
-            x, r, J, cost = x + step, r_new, J_new, new
-            A, g = J.T @ J, J.T @ r
+            x, cost, A, g = x + step, new, A_new, g_new
             lam *= max(1 / 3, 1 - (2 * rho - 1) ** 3)
             nu = 2.0
         else:

@@ -104,6 +104,50 @@ def _chain(X, g, part, rot, lin, moves, J, row):
         )
 
 
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def _pair_rows(
+    X, c, s, R, T, K2, pp, dist, distance, images, sel_weight, sel_color, sa, tau, compact, duv, col, cgrad, rv, rg
+):
+    """The rows of one (point X (3,), camera c) pair: rv[0] and its d/dX rg[0] (3,) the silhouette
+    row, rv[1:4], rg[1:4] the R, G, B rows of colour pair s (none when s < 0). Returns whether the
+    silhouette row is live (compact: D > 0). duv, col, cgrad: scratch."""
+    H, W = distance.shape[1], distance.shape[2]
+    u, v, front = _project(R, T, K2, pp, dist, c, X, duv)
+    D, gu, gv = _bilinear(distance, c, u, v, H, W)
+    # Beyond the image D grows with the distance to it, its gradient pointing back in.
+    ou = u - min(max(u, 0.0), W - 1.0)
+    ov = v - min(max(v, 0.0), H - 1.0)
+    on = np.sqrt(ou * ou + ov * ov)
+    D += on
+    if not front:
+        D, gu, gv = W + H, 0.0, 0.0
+    elif on > 0:
+        gu += ou / on
+        gv += ov / on
+    rv[0] = sa * D
+    for a in range(3):
+        rg[0, a] = sa * (gu * duv[0, a] + gv * duv[1, a])
+    if s >= 0:
+        _bilinear_rgb(images, c, u, v, H, W, col, cgrad)
+        w = sel_weight[s] * np.exp(-((D / tau) ** 2))
+        fade = -2 * D / tau**2 * w if D > 0 else 0.0  # d w / d D: 0 inside, where D is flat
+        for ch in range(3):
+            diff = col[ch] - sel_color[s, ch]
+            rv[1 + ch] = w * diff
+            eu = w * cgrad[ch, 0] + diff * fade * gu
+            ev = w * cgrad[ch, 1] + diff * fade * gv
+            for a in range(3):
+                rg[1 + ch, a] = eu * duv[0, a] + ev * duv[1, a]
+    return D > 0 or not compact
+
+
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def _place(M, p, X):
+    """X (3,) = the motion M (4, 4) applied to the point p (3,)."""
+    for a in range(3):
+        X[a] = M[a, 0] * p[0] + M[a, 1] * p[1] + M[a, 2] * p[2] + M[a, 3]
+
+
 @numba.njit(cache=True, error_model="numpy")
 def pose_rows(
     local, part, motions, R, T, K2, pp, dist, distance, images, sel_index, sel_weight, sel_color,
@@ -123,64 +167,164 @@ def pose_rows(
     ``FrameError.residuals``.
     """
     N, C = local.shape[0], R.shape[0]
-    H, W = distance.shape[1], distance.shape[2]
     V = sel_weight.shape[0]
     k = rot.shape[1] if jacobian else 0
     cap = N * C
     r = np.empty(cap + 3 * V)
     J = np.empty((cap + 3 * V, k))
-    duv = np.empty((2, 3))
-    col = np.empty(3)
-    cgrad = np.empty((3, 2))
-    g = np.empty(3)
+    duv, col, cgrad = np.empty((2, 3)), np.empty(3), np.empty((3, 2))
+    rv, rg = np.empty(4), np.empty((4, 3))
     X = np.empty(3)
     L = 0
     for i in range(N):
-        M = motions[part[i]]
-        for a in range(3):
-            X[a] = M[a, 0] * local[i, 0] + M[a, 1] * local[i, 1] + M[a, 2] * local[i, 2] + M[a, 3]
+        _place(motions[part[i]], local[i], X)
         for c in range(C):
-            u, v, front = _project(R, T, K2, pp, dist, c, X, duv)
-            D, gu, gv = _bilinear(distance, c, u, v, H, W)
-            # Beyond the image D grows with the distance to it, its gradient pointing back in.
-            ou = u - min(max(u, 0.0), W - 1.0)
-            ov = v - min(max(v, 0.0), H - 1.0)
-            on = np.sqrt(ou * ou + ov * ov)
-            D += on
-            if not front:
-                D, gu, gv = W + H, 0.0, 0.0
-            elif on > 0:
-                gu += ou / on
-                gv += ov / on
-            if D > 0 or not compact:
-                r[L] = sa * D
-                if jacobian:
-                    for a in range(3):
-                        g[a] = sa * (gu * duv[0, a] + gv * duv[1, a])
-                    _chain(X, g, part[i], rot, lin, moves, J, L)
-                L += 1
             s = sel_index[i * C + c]
+            live = _pair_rows(
+                X,
+                c,
+                s,
+                R,
+                T,
+                K2,
+                pp,
+                dist,
+                distance,
+                images,
+                sel_weight,
+                sel_color,
+                sa,
+                tau,
+                compact,
+                duv,
+                col,
+                cgrad,
+                rv,
+                rg,
+            )
+            if live:
+                r[L] = rv[0]
+                if jacobian:
+                    _chain(X, rg[0], part[i], rot, lin, moves, J, L)
+                L += 1
             if s < 0:
                 continue
-            _bilinear_rgb(images, c, u, v, H, W, col, cgrad)
-            w = sel_weight[s] * np.exp(-((D / tau) ** 2))
-            fade = -2 * D / tau**2 * w if D > 0 else 0.0  # d w / d D: 0 inside, where D is flat
             for ch in range(3):
-                diff = col[ch] - sel_color[s, ch]
                 row = cap + 3 * s + ch
-                r[row] = w * diff
+                r[row] = rv[1 + ch]
                 if jacobian:
-                    eu = w * cgrad[ch, 0] + diff * fade * gu
-                    ev = w * cgrad[ch, 1] + diff * fade * gv
-                    for a in range(3):
-                        g[a] = eu * duv[0, a] + ev * duv[1, a]
-                    _chain(X, g, part[i], rot, lin, moves, J, row)
+                    _chain(X, rg[1 + ch], part[i], rot, lin, moves, J, row)
     # The colour rows were written after the room for every silhouette row: close the gap.
     for row in range(3 * V):
         r[L + row] = r[cap + row]
         for a in range(k):
             J[L + row, a] = J[cap + row, a]
     return r[: L + 3 * V], J[: L + 3 * V]
+
+
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def robust_row(r, loss, f):
+    """``lm.robustify`` of one residual: (r_new, d r_new / d r). loss: the index of its name in
+    ``lm.LOSSES`` (0 linear, 1 huber, 2 soft_l1, 3 cauchy, 4 arctan); f: its scale."""
+    if loss == 0:
+        return r, 1.0
+    z = (r / f) ** 2
+    if loss == 1:
+        rho, drho = (z, 1.0) if z <= 1 else (2 * np.sqrt(z) - 1, 1 / np.sqrt(z))
+    elif loss == 2:
+        rho, drho = 2 * (np.sqrt(1 + z) - 1), 1 / np.sqrt(1 + z)
+    elif loss == 3:
+        rho, drho = np.log1p(z), 1 / (1 + z)
+    else:
+        rho, drho = np.arctan(z), 1 / (1 + z * z)
+    s = np.sqrt(rho)
+    slope = 1.0 if z < 1e-12 else drho * abs(r) / (f * s)
+    return np.sign(r) * f * s, slope
+
+
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def _gather(value, grad, loss, f, G, h):
+    """Adds one row (value, d/dX grad (3,)) robustified to a point's G (3, 3) += g gᵀ and
+    h (3,) += g r (``robust_row``); returns the robust row's square."""
+    rn, slope = robust_row(value, loss, f)
+    for a in range(3):
+        ga = slope * grad[a]
+        h[a] += ga * rn
+        for b in range(3):
+            G[a, b] += ga * slope * grad[b]
+    return rn * rn
+
+
+@numba.njit(cache=True, error_model="numpy")
+def pose_normal(
+    local, part, motions, R, T, K2, pp, dist, distance, images, sel_index, sel_weight, sel_color,
+    sa, tau, compact, loss, f_scale, rot, lin, moves,
+):  # fmt: skip
+    """The robust cost of ``pose_rows``' rows and its normal equations, without J:
+    returns cost = sum r'^2, A = J'ᵀJ' (k, k) and g = J'ᵀr' (k,), r' = ``robust_row(r)``.
+
+    Why: the LM needs only these, and J (m, k) is a pass over m x k values to write, rescale and
+    multiply. Per point, its rows' robust d/dX outer products are summed into G (3, 3) and h (3,)
+    first; the point's d X / d θ (3, k) (``rot_k x X + lin_k`` on the DOF that move its part, the
+    screws of ``_chain``) then enters once: A += Mᵀ G M, g += Mᵀ h. Arguments as ``pose_rows``;
+    loss, f_scale as ``robust_row``.
+    """
+    N, C = local.shape[0], R.shape[0]
+    k = rot.shape[1]
+    A, g = np.zeros((k, k)), np.zeros(k)
+    duv, col, cgrad = np.empty((2, 3)), np.empty(3), np.empty((3, 2))
+    rv, rg = np.empty(4), np.empty((4, 3))
+    X, h, G, M, GM = np.empty(3), np.empty(3), np.empty((3, 3)), np.empty((3, k)), np.empty((3, k))
+    cost = 0.0
+    for i in range(N):
+        _place(motions[part[i]], local[i], X)
+        G[:] = 0.0
+        h[:] = 0.0
+        for c in range(C):
+            s = sel_index[i * C + c]
+            if _pair_rows(
+                X,
+                c,
+                s,
+                R,
+                T,
+                K2,
+                pp,
+                dist,
+                distance,
+                images,
+                sel_weight,
+                sel_color,
+                sa,
+                tau,
+                compact,
+                duv,
+                col,
+                cgrad,
+                rv,
+                rg,
+            ):
+                cost += _gather(rv[0], rg[0], loss, f_scale, G, h)
+            if s >= 0:
+                for ch in range(1, 4):
+                    cost += _gather(rv[ch], rg[ch], loss, f_scale, G, h)
+        p = part[i]
+        for j in range(k):
+            m = moves[p, j]
+            M[0, j] = m * (rot[1, j] * X[2] - rot[2, j] * X[1] + lin[0, j])
+            M[1, j] = m * (rot[2, j] * X[0] - rot[0, j] * X[2] + lin[1, j])
+            M[2, j] = m * (rot[0, j] * X[1] - rot[1, j] * X[0] + lin[2, j])
+        for a in range(3):
+            for j in range(k):
+                GM[a, j] = G[a, 0] * M[0, j] + G[a, 1] * M[1, j] + G[a, 2] * M[2, j]
+        for j in range(k):
+            g[j] += M[0, j] * h[0] + M[1, j] * h[1] + M[2, j] * h[2]
+            for q in range(j, k):
+                A[j, q] += M[0, j] * GM[0, q] + M[1, j] * GM[1, q] + M[2, j] * GM[2, q]
+    for j in range(k):
+        for q in range(j):
+            A[j, q] = A[q, j]
+    return cost, A, g
 
 
 @numba.njit(cache=True, error_model="numpy", inline="always")
@@ -242,8 +386,8 @@ def colour_weights(local, normals, part, motions, centres, R, T, K2, pp, dist, i
     duv = np.empty((2, 3))
     for i in range(N):
         M = motions[part[i]]
+        _place(M, local[i], X)
         for a in range(3):
-            X[a] = M[a, 0] * local[i, 0] + M[a, 1] * local[i, 1] + M[a, 2] * local[i, 2] + M[a, 3]
             n[a] = M[a, 0] * normals[i, 0] + M[a, 1] * normals[i, 1] + M[a, 2] * normals[i, 2]
         for c in range(C):
             dx, dy, dz = centres[c, 0] - X[0], centres[c, 1] - X[1], centres[c, 2] - X[2]

@@ -16,9 +16,9 @@ import numpy as np
 
 from kinehull_plugins.aligner.error_model import DEFAULT_ALPHA, DEFAULT_TAU, ErrorOptions
 from kinehull_plugins.aligner.frames import FrameImages
-from kinehull_plugins.aligner.lm import robustify
+from kinehull_plugins.aligner.lm import LOSSES, robustify
 
-from .kernels import colour_weights, pose_rows
+from .kernels import colour_weights, pose_normal, pose_rows
 from .model import TrackModel
 from .visibility import DEFAULT_FACING_DEG
 
@@ -131,38 +131,61 @@ class PoseProblem:
         T = self.model.tree.forward(pose) if T is None else T
         return np.einsum("nij,nj->ni", T[self.part, :3, :3], self.local) + T[self.part, :3, 3]
 
+    def _rig_args(self) -> tuple:
+        rig, frame = self.frame.rig, self.frame
+        return (rig.R, rig.T, rig.K2, rig.pp, rig.dist, frame.distance, frame.images, self.sel_index, self.sel_weight,
+                self.sel_color, np.sqrt(self.options.alpha), self.options.tau)  # fmt: skip
+
+    def _limit_rows(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The soft limits' rows (l,) and their Jacobian (l, k) at ``x``."""
+        v = x[self.lim_col]
+        over = np.maximum(v - self.lim_hi, 0.0) + np.minimum(v - self.lim_lo, 0.0)
+        J = np.zeros((len(v), len(self.dofs)))
+        J[np.arange(len(v)), self.lim_col] = self.lim_w * (over != 0)
+        return self.lim_w * over, J
+
     def evaluate(self, x: np.ndarray, jacobian: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
         """Plain (not robust) residuals at ``pose(x)`` and their (m, k) Jacobian d r / d x."""
         pose = self.pose(x)
-        tree, frame, opts = self.model.tree, self.frame, self.options
+        tree = self.model.tree
         T = tree.forward(pose)
         if jacobian:
             rot, lin = tree.chain_operands(pose, self.dofs, T)
         else:
             rot = lin = np.zeros((3, 0))
-        rig = frame.rig
-        r, J_rows = pose_rows(
-            self.local, self.part, T, rig.R, rig.T, rig.K2, rig.pp, rig.dist, frame.distance, frame.images,
-            self.sel_index, self.sel_weight, self.sel_color, np.sqrt(opts.alpha), opts.tau, self.compact,
-            jacobian, rot, lin, self.moves,
-        )  # fmt: skip
+        r, J_rows = pose_rows(self.local, self.part, T, *self._rig_args(), self.compact, jacobian, rot, lin, self.moves)
         J = J_rows if jacobian else None
         if len(self.lim_col):
-            v = x[self.lim_col]
-            over = np.maximum(v - self.lim_hi, 0.0) + np.minimum(v - self.lim_lo, 0.0)
-            r = np.concatenate([r, self.lim_w * over])
-            if J is not None:
-                rows = np.zeros((len(v), len(self.dofs)))
-                rows[np.arange(len(v)), self.lim_col] = self.lim_w * (over != 0)
-                J = np.concatenate([J, rows])
+            r_lim, J_lim = self._limit_rows(x)
+            r = np.concatenate([r, r_lim])
+            J = None if J is None else np.concatenate([J, J_lim])
         return r, J
 
-    def objective(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Robust (r, J) for ``lm.levenberg_marquardt``."""
-        r, J = self.evaluate(x, True)
-        r_rob, J_rob = robustify(r, J, self.options.loss, self.options.f_scale)
-        assert J_rob is not None
-        return r_rob, J_rob
+    def normal(self, x: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+        """The robust cost at ``pose(x)`` and its normal equations ``(JᵀJ, Jᵀr)`` (k, k), (k,) of
+        the robust rows (``evaluate``'s rows through ``lm.robustify``) for
+        ``lm.levenberg_marquardt_normal``; compiled (``kernels.pose_normal``), no J is formed."""
+        pose = self.pose(x)
+        tree, opts = self.model.tree, self.options
+        T = tree.forward(pose)
+        rot, lin = tree.chain_operands(pose, self.dofs, T)
+        cost, A, g = pose_normal(
+            self.local,
+            self.part,
+            T,
+            *self._rig_args(),
+            self.compact,
+            LOSSES.index(opts.loss),
+            opts.f_scale,
+            rot,
+            lin,
+            self.moves,
+        )
+        if len(self.lim_col):
+            r_lim, J_lim = robustify(*self._limit_rows(x), opts.loss, opts.f_scale)
+            assert J_lim is not None
+            cost, A, g = cost + float(r_lim @ r_lim), A + J_lim.T @ J_lim, g + J_lim.T @ r_lim
+        return cost, A, g
 
     def outside_px(self, x: np.ndarray) -> float:
         """Mean silhouette distance ``D`` (pixels) of the points at ``pose(x)`` over all (point,

@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from kinehull_plugins.aligner.frames import FrameImages
-from kinehull_plugins.aligner.lm import LMSettings, levenberg_marquardt
+from kinehull_plugins.aligner.lm import LMSettings, levenberg_marquardt_normal
 
 from .groups import Group
 from .model import TrackModel
@@ -85,7 +85,7 @@ def _refine(
     given, a problem already built at ``pose``); counts the evaluations in ``out``."""
     for k in range(max(1, options.reweights)):
         prob = first if k == 0 and first is not None else PoseProblem(model, frame, pose, group.dofs, pts, options.fit)
-        res = levenberg_marquardt(prob.objective, prob.x0, options.lm)
+        res = levenberg_marquardt_normal(prob.normal, prob.x0, options.lm)
         out.n_evals += res.n_evals
         step = float(np.linalg.norm(res.x - prob.x0))
         pose = prob.pose(res.x)
