@@ -99,6 +99,40 @@ def test_normal_equations_match_the_robust_rows(scene, loss):
         np.testing.assert_allclose(g, J.T @ r, rtol=1e-9, atol=1e-10 * np.abs(g).max())
 
 
+def test_group_errors_equal_each_groups_own_problem(scene):
+    """``group_errors`` (one pass over every point) gives each group's RMS as a problem of its own
+    points and DOF would (``PoseProblem.rms``), soft limits included."""
+    from kinehull_plugins.tracker.solve import group_errors
+
+    cap, frames, model = scene
+    pose = cap.poses[2] + np.random.default_rng(5).normal(0, 0.05, 22)
+    options = FitOptions(limits=Limits(np.array([9, 13]), np.radians([-5.0, -5.0]), np.radians([5.0, 5.0])))
+    groups = limbs(model.tree)
+    ref = []
+    for g in groups:
+        prob = PoseProblem(model, frames[2], pose, g.dofs, part_points(model, g.parts), options)
+        ref.append(prob.rms(prob.x0))
+    np.testing.assert_allclose(group_errors(model, frames[2], pose, groups, options), ref, rtol=1e-12)
+    np.testing.assert_allclose(group_errors(model, frames[2], pose, groups[1:2], options), ref[1:2], rtol=1e-12)
+
+
+def test_compiled_kinematics_match_the_tree(scene):
+    """``kernels.motions_and_screws`` equals ``KinematicTree.forward`` and ``chain_operands``, at
+    poses near and far from the reference (a zero rotation: its series), for any DOF subset."""
+    from kinehull_plugins.tracker.kernels import motions_and_screws
+
+    cap, _, model = scene
+    tree, rng = model.tree, np.random.default_rng(6)
+    for pose in (cap.poses[2], cap.poses[2] + rng.normal(0, 0.5, 22), np.zeros(22)):
+        for dofs in (np.arange(22), np.arange(6), np.arange(6, 10), np.array([3, 4, 9, 21])):
+            T, rot, lin = motions_and_screws(pose, dofs, *model.tree_arrays)
+            T_ref = tree.forward(pose)
+            rot_ref, lin_ref = tree.chain_operands(pose, dofs, T_ref)
+            np.testing.assert_allclose(T, T_ref, atol=1e-14)
+            np.testing.assert_allclose(rot, rot_ref, atol=1e-14)
+            np.testing.assert_allclose(lin, lin_ref, atol=1e-14)
+
+
 @pytest.mark.parametrize("occlusion", [True, False])
 def test_colour_weights_match_the_numpy_rules(scene, occlusion):
     """The compiled colour weights of a solve equal the facing rule, the capsule test and the

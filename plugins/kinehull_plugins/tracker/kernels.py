@@ -400,3 +400,84 @@ def colour_weights(local, normals, part, motions, centres, R, T, K2, pp, dist, i
             d_in = _bilinear(inside, c, u, v, H, W)[0]
             out[i, c] = 1.0 - np.exp(-((d_in / tau) ** 2)) if front else 0.0
     return out
+
+
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def _rotation_and_jacobian(w, R, Jr):
+    """R (3, 3) = exp([w]x) (Rodrigues) and Jr (3, 3) its right Jacobian (``rigid.right_jacobian``)
+    of a rotation vector w (3,); the series' first terms near 0."""
+    th = np.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
+    if th < 1e-6:
+        s, c2, a, b = 1.0, 0.5, 0.5, 1.0 / 6.0
+    else:
+        s, c2 = np.sin(th) / th, (1 - np.cos(th)) / th**2
+        a, b = c2, (th - np.sin(th)) / th**3
+    x, y, z = w[0], w[1], w[2]
+    W = ((0.0, -z, y), (z, 0.0, -x), (-y, x, 0.0))
+    W2 = ((-y * y - z * z, x * y, x * z), (x * y, -x * x - z * z, y * z), (x * z, y * z, -x * x - y * y))
+    for i in range(3):
+        for j in range(3):
+            e = 1.0 if i == j else 0.0
+            R[i, j] = e + s * W[i][j] + c2 * W2[i][j]
+            Jr[i, j] = e - a * W[i][j] + b * W2[i][j]
+
+
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def _times(A, B, out):
+    """out (3, n) = A (3, 3) @ B (3, n), any strides."""
+    for i in range(3):
+        for j in range(B.shape[1]):
+            out[i, j] = A[i, 0] * B[0, j] + A[i, 1] * B[1, j] + A[i, 2] * B[2, j]
+
+
+@numba.njit(cache=True, error_model="numpy")
+def motions_and_screws(pose, dofs, parents, children, offsets, rotvec_index, rotvec_scale, is_hinge, hinge_axes, first):
+    """Forward kinematics and the screws of some DOF at one pose, in one pass:
+    ``KinematicTree.forward`` and ``KinematicTree.chain_operands`` (the same formulas; tested equal).
+
+    pose (n_dof,); dofs (k,) sorted; the tree (``TrackModel.tree_arrays``): parents, children (J,),
+    offsets (J, 3), rotvec_index, rotvec_scale (1 + J, 3), is_hinge (J,), hinge_axes (J, 3), first
+    (J,) each joint's first DOF. Returns T (P, 4, 4), rot, lin (3, k)."""
+    J = parents.shape[0]
+    T = np.zeros((J + 1, 4, 4))
+    axes, centres = np.zeros((pose.shape[0], 3)), np.zeros((pose.shape[0], 3))
+    w, R, Jr, AJ = np.empty(3), np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3))
+    for j in range(J + 1):  # 0: the root's rotation, then each joint's
+        for a in range(3):
+            w[a] = pose[rotvec_index[j, a]] * rotvec_scale[j, a]
+        _rotation_and_jacobian(w, R, Jr)
+        if j == 0:
+            part, d0 = 0, 0
+            T[0, :3, :3] = R
+            T[0, :3, 3] = pose[3:6]
+        else:
+            p, part, d0 = parents[j - 1], children[j - 1], first[j - 1]
+            _times(T[p], R, T[part, :3, :3])
+            o = offsets[j - 1]
+            for a in range(3):
+                T[part, a, 3] = T[p, a, 3] + T[p, a, 0] * o[0] + T[p, a, 1] * o[1] + T[p, a, 2] * o[2]
+        T[part, 3, 3] = 1.0
+        centre = T[part, :3, 3]
+        if j > 0 and is_hinge[j - 1]:
+            h, Tp = hinge_axes[j - 1], T[parents[j - 1]]
+            for a in range(3):
+                axes[d0, a] = Tp[a, 0] * h[0] + Tp[a, 1] * h[1] + Tp[a, 2] * h[2]
+            centres[d0] = centre
+            continue
+        _times(T[part], Jr, AJ)
+        for i in range(3):
+            axes[d0 + i] = AJ[:, i]
+            centres[d0 + i] = centre
+    k = dofs.shape[0]
+    rot, lin = np.zeros((3, k)), np.zeros((3, k))
+    for q in range(k):
+        d = dofs[q]
+        if 3 <= d < 6:  # the root's translation: g . e
+            lin[d - 3, q] = 1.0
+            continue
+        a, c = axes[d], centres[d]
+        rot[:, q] = a
+        lin[0, q] = -(a[1] * c[2] - a[2] * c[1])
+        lin[1, q] = -(a[2] * c[0] - a[0] * c[2])
+        lin[2, q] = -(a[0] * c[1] - a[1] * c[0])
+    return T, rot, lin

@@ -75,6 +75,20 @@ class TrackModel:
         """Each part's capsule in its frame (``visibility.part_capsules``): ends (P, 2, 3), radii (P,)."""
         return part_capsules(self.points)
 
+    @cached_property
+    def tree_arrays(self) -> tuple[np.ndarray, ...]:
+        """The tree as ``kernels.motions_and_screws`` takes it: parents, children (J,), offsets
+        (J, 3), rotvec_index, rotvec_scale (1 + J, 3), is_hinge (J,), hinge_axes (J, 3) (0 for a
+        ball joint), first (J,) each joint's first DOF."""
+        tree = self.tree
+        lay = tree._dof_layout  # the tree's own index arrays, so that the two cannot disagree
+        first = [s.start for s in list(tree.dof_slices().values())[2:]]
+        return (
+            np.array(tree.parents, np.intp), np.array(tree.children, np.intp), np.ascontiguousarray(tree.offsets),
+            lay.rotvec_index.astype(np.intp), np.ascontiguousarray(lay.rotvec_scale), np.array(tree.is_hinge),
+            np.nan_to_num(tree.hinge_axes), np.array(first, np.intp),
+        )  # fmt: skip
+
     def world_capsules(self, T: np.ndarray) -> np.ndarray:
         """(P, 2, 3) capsule ends in the world, for part motions T (P, 4, 4)."""
         ends = self.capsules[0]

@@ -18,7 +18,7 @@ from kinehull_plugins.aligner.error_model import DEFAULT_ALPHA, DEFAULT_TAU, Err
 from kinehull_plugins.aligner.frames import FrameImages
 from kinehull_plugins.aligner.lm import LOSSES, robustify
 
-from .kernels import colour_weights, pose_normal, pose_rows
+from .kernels import colour_weights, motions_and_screws, pose_normal, pose_rows
 from .model import TrackModel
 from .visibility import DEFAULT_FACING_DEG
 
@@ -88,7 +88,7 @@ class PoseProblem:
         self.moves = model.tree.dof_parts[:, self.dofs].astype(np.float64)  # (P, k): DOF k moves part p
         C = len(frame.cameras)
         if options.use_color:
-            T0 = model.tree.forward(self.pose0)
+            T0 = motions_and_screws(self.pose0, self.dofs[:0], *model.tree_arrays)[0]
             ends, radii = (model.world_capsules(T0), model.capsules[1]) if options.occlusion else NO_CAPSULES
             rig = frame.rig
             wt = colour_weights(
@@ -136,6 +136,11 @@ class PoseProblem:
         return (rig.R, rig.T, rig.K2, rig.pp, rig.dist, frame.distance, frame.images, self.sel_index, self.sel_weight,
                 self.sel_color, np.sqrt(self.options.alpha), self.options.tau)  # fmt: skip
 
+    def _motions(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Part motions (P, 4, 4) at ``pose(x)`` and the DOF's screws rot, lin (3, k) (compiled
+        ``KinematicTree.forward`` + ``chain_operands``: scipy's rotation conversion was 16% of a fit)."""
+        return motions_and_screws(self.pose(x), self.dofs, *self.model.tree_arrays)
+
     def _limit_rows(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The soft limits' rows (l,) and their Jacobian (l, k) at ``x``."""
         v = x[self.lim_col]
@@ -146,12 +151,8 @@ class PoseProblem:
 
     def evaluate(self, x: np.ndarray, jacobian: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
         """Plain (not robust) residuals at ``pose(x)`` and their (m, k) Jacobian d r / d x."""
-        pose = self.pose(x)
-        tree = self.model.tree
-        T = tree.forward(pose)
-        if jacobian:
-            rot, lin = tree.chain_operands(pose, self.dofs, T)
-        else:
+        T, rot, lin = self._motions(x)
+        if not jacobian:
             rot = lin = np.zeros((3, 0))
         r, J_rows = pose_rows(self.local, self.part, T, *self._rig_args(), self.compact, jacobian, rot, lin, self.moves)
         J = J_rows if jacobian else None
@@ -165,10 +166,8 @@ class PoseProblem:
         """The robust cost at ``pose(x)`` and its normal equations ``(JᵀJ, Jᵀr)`` (k, k), (k,) of
         the robust rows (``evaluate``'s rows through ``lm.robustify``) for
         ``lm.levenberg_marquardt_normal``; compiled (``kernels.pose_normal``), no J is formed."""
-        pose = self.pose(x)
-        tree, opts = self.model.tree, self.options
-        T = tree.forward(pose)
-        rot, lin = tree.chain_operands(pose, self.dofs, T)
+        opts = self.options
+        T, rot, lin = self._motions(x)
         cost, A, g = pose_normal(
             self.local,
             self.part,
@@ -194,7 +193,21 @@ class PoseProblem:
         n_sil = len(r) - 3 * len(self.sel_weight) - len(self.lim_col)  # the silhouette rows come first
         return float(r[:n_sil].sum() / np.sqrt(self.options.alpha) / max(1, len(self.sel_index)))
 
+    def point_squares(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """At ``pose(x)``, per selected point (N,): the sum of its rows' squares and its row count
+        (a silhouette row per camera, three per colour pair); and the limit rows' squares (l,), DOF
+        ``dofs[lim_col]``. For a problem built with ``compact=False`` (the rows' fixed layout)."""
+        if self.compact:
+            raise ValueError("point_squares needs the fixed row layout (compact=False)")
+        r, _ = self.evaluate(x, False)
+        N, C, V = len(self.points), len(self.frame.cameras), len(self.sel_weight)
+        point_of = np.flatnonzero(self.sel_index >= 0) // C  # colour pairs are in pair order
+        sq = (r[: N * C].reshape(N, C) ** 2).sum(axis=1)
+        sq += np.bincount(point_of, (r[N * C : N * C + 3 * V].reshape(V, 3) ** 2).sum(axis=1), minlength=N)
+        return sq, C + 3 * np.bincount(point_of, minlength=N), r[N * C + 3 * V :] ** 2
+
     def rms(self, x: np.ndarray) -> float:
-        """RMS of the plain residuals at ``pose(x)`` (colour units), left-out rows counted as 0."""
+        """RMS of the plain residuals at ``pose(x)`` (colour units), left-out rows counted as 0 (one
+        group's error as ``solve.group_errors`` gives it for all at once; its reference in the tests)."""
         r, _ = self.evaluate(x, False)
         return float(np.sqrt(r @ r / max(1, self.n_rows + len(self.lim_col))))

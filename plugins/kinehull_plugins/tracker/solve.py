@@ -97,9 +97,16 @@ def _refine(
 def group_errors(
     model: TrackModel, frame: FrameImages, pose: np.ndarray, groups: Sequence[Group], options: FitOptions
 ) -> np.ndarray:
-    """(G,) RMS error (colour units) of each group's points at ``pose``, colour weights at ``pose``."""
+    """(G,) RMS error (colour units) of each group's points at ``pose``, colour weights at ``pose``
+    (its soft limits' rows included). One problem over all the groups' points: a point's rows and
+    colour weights do not depend on the group it is counted in."""
+    parts = np.unique(np.concatenate([g.parts for g in groups]))
+    dofs = np.unique(np.concatenate([g.dofs for g in groups]))
+    prob = PoseProblem(model, frame, pose, dofs, part_points(model, parts), options, compact=False)
+    sq, rows, lim_sq = prob.point_squares(prob.x0)
+    lim_dof = prob.dofs[prob.lim_col]
     out = np.empty(len(groups))
     for g, group in enumerate(groups):
-        prob = PoseProblem(model, frame, pose, group.dofs, part_points(model, group.parts), options)
-        out[g] = prob.rms(prob.x0)
+        on, lim = np.isin(prob.part, group.parts), np.isin(lim_dof, group.dofs)
+        out[g] = np.sqrt((sq[on].sum() + lim_sq[lim].sum()) / max(1, rows[on].sum() + lim.sum()))
     return out
