@@ -23,7 +23,10 @@ at its default (``skip_coarse_px=0.1``) anchored to every group coarse to fine; 
 is the frame's ``FrameImages`` (distance tables), not in "s/frame". Kernel rows, per call on
 the first clip's frame 1: ``kernels.pose_rows`` (all points, 22 DOF) against
 ``FrameError.residuals`` + ``KinematicTree.chain_gradients`` (numpy), and the compiled colour
-weights against ``facing_cameras`` + ``hidden_by_parts_reference`` + ``color_weights``.
+weights against ``facing_cameras`` + ``hidden_by_parts_reference`` + ``color_weights``, the
+compiled normal equations (``PoseProblem.normal``: robust loss and ``JᵀJ`` in the loop) against
+``pose_rows`` + ``lm.robustify`` + ``JᵀJ`` in numpy, and the compiled forward kinematics and
+screws against ``KinematicTree.forward`` + ``chain_operands``.
 """
 
 from __future__ import annotations
@@ -35,9 +38,11 @@ import numpy as np
 
 from kinehull_plugins.aligner.error_model import FrameError, color_weights
 from kinehull_plugins.aligner.frames import FrameImages
+from kinehull_plugins.aligner.lm import robustify
 from kinehull_plugins.studio.capture import StudioCapture, StudioSpec
 from kinehull_plugins.studio.noise import NoiseParams
 from kinehull_plugins.tracker.accuracy import pose_accuracy
+from kinehull_plugins.tracker.kernels import motions_and_screws
 from kinehull_plugins.tracker.model import TrackModel, studio_model
 from kinehull_plugins.tracker.problem import FitOptions, PoseProblem
 from kinehull_plugins.tracker.solve import SolveOptions
@@ -135,14 +140,28 @@ def kernel_rows(model: TrackModel, frame: FrameImages, pose: np.ndarray, size: s
         vis[pt[hidden], cam[hidden]] = False
         return color_weights(X, vis, frame)
 
+    def robust_rows():  # the LM's input before pose_normal: rows, robust loss and JᵀJ in numpy
+        r, J = robustify(*prob.evaluate(prob.x0), "cauchy", 5.0)
+        return r @ r, J.T @ J, J.T @ r
+
+    def numpy_kinematics():
+        Tn = tree.forward(pose)
+        return tree.chain_operands(pose, dofs, Tn)
+
     fast_rows = best_of(lambda: prob.evaluate(prob.x0))
     fast_weights = best_of(lambda: PoseProblem(model, frame, pose, dofs, points, FitOptions()))
+    fast_normal = best_of(lambda: prob.normal(prob.x0))
+    fast_kinematics = best_of(lambda: motions_and_screws(pose, dofs, *model.tree_arrays), 50)
     row = {"size": f"{len(model)} points, 22 DOF, {size}, per call", "anchor_time_s": 0.0}
     out = [
         {**row, "stage": "tracker/pose_rows", "anchor": "FrameError + chain_gradients (numpy)"},
         {**row, "stage": "tracker/colour weights (PoseProblem)", "anchor": "facing + capsules + color_weights (numpy)"},
+        {**row, "stage": "tracker/normal equations (pose_normal)", "anchor": "pose_rows + robustify + JᵀJ"},
+        {**row, "stage": "tracker/motions_and_screws", "anchor": "forward + chain_operands (numpy, scipy)"},
     ]
-    for r, fast, slow in zip(out, (fast_rows, fast_weights), (best_of(numpy_rows), best_of(numpy_weights))):
+    fasts = (fast_rows, fast_weights, fast_normal, fast_kinematics)
+    slows = (best_of(numpy_rows), best_of(numpy_weights), best_of(robust_rows), best_of(numpy_kinematics, 50))
+    for r, fast, slow in zip(out, fasts, slows):
         r.update(time_s=fast, anchor_time_s=slow, ratio=slow / fast)
     return [{k: r[k] for k in ("stage", "size", "time_s", "anchor", "anchor_time_s", "ratio")} for r in out]
 

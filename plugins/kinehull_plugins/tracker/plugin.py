@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 from typing import Literal
 
@@ -12,14 +13,13 @@ from kinehull.artifacts import BodyModel, MultiViewSequence, Poses
 from kinehull.stage import Context, Params, Port, Stage, StageError
 from kinehull_plugins.aligner.error_model import DEFAULT_ALPHA, DEFAULT_TAU
 from kinehull_plugins.aligner.frames import FrameImages
-from kinehull_plugins.aligner.lm import LMSettings
 from kinehull_plugins.studio.body import BODY_SHAPE
 
 from .inputs import MIN_VIEWS, frame_gaps, frame_numbers, name_frames, skeleton_mismatch
 from .model import TrackModel, evenly_spread
 from .problem import FitOptions, Limits
 from .recovery import RecoveryOptions
-from .solve import SolveOptions
+from .solve import TRACK_LM, SolveOptions
 from .track import TrackOptions, TrackResult, auto_start, track
 from .visibility import DEFAULT_FACING_DEG
 
@@ -149,7 +149,7 @@ class HierarchicalTracker(Stage):
                 raise StageError("limits_deg: every range must be [low, high] with low <= high")
             limits = Limits(dof, lo, hi)
         fit = FitOptions(p.alpha, p.tau, p.use_color, p.loss, p.f_scale, p.facing_deg, p.occlusion, limits)
-        lm = LMSettings(max_iters=p.max_iters, f_tol=1e-4)
+        lm = dataclasses.replace(TRACK_LM, max_iters=p.max_iters)
         return SolveOptions(fit, p.levels, p.reweights, skip_coarse_px=p.skip_coarse_px, lm=lm)
 
 

@@ -14,6 +14,12 @@ from .groups import Group
 from .model import TrackModel
 from .problem import FitOptions, PoseProblem
 
+#: The LM's stopping rule per solve: a predicted decrease under 3e-4 of the cost, or a step under
+#: 3e-4 (rad / m). Its convergence is linear in the tail (each step a third of the last; the
+#: sampled images' Jacobian is piecewise), and 1e-4 / 1e-6 spent 16-19% more evaluations on the
+#: benchmark clips for joint errors within 0.06 mm (docs/tracker_speed.md).
+TRACK_LM = LMSettings(max_iters=20, f_tol=3e-4, x_tol=3e-4)
+
 
 @dataclass(frozen=True)
 class SolveOptions:
@@ -30,7 +36,7 @@ class SolveOptions:
     reweights: int = 2
     step_tol: float = 1e-3
     skip_coarse_px: float = 0.1
-    lm: LMSettings = field(default_factory=lambda: LMSettings(max_iters=20, f_tol=1e-4))
+    lm: LMSettings = field(default_factory=lambda: TRACK_LM)
 
 
 DEFAULT_SOLVE = SolveOptions()
