@@ -8,11 +8,17 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from kinehull_plugins.aligner.frames import FrameImages
-from kinehull_plugins.aligner.lm import LMSettings, levenberg_marquardt
+from kinehull_plugins.aligner.lm import LMSettings, levenberg_marquardt_normal
 
 from .groups import Group
 from .model import TrackModel
 from .problem import FitOptions, PoseProblem
+
+#: The LM's stopping rule per solve: a predicted decrease under 3e-4 of the cost, or a step under
+#: 3e-4 (rad / m). Its convergence is linear in the tail (each step a third of the last; the
+#: sampled images' Jacobian is piecewise), and 1e-4 / 1e-6 spent 16-19% more evaluations on the
+#: benchmark clips for joint errors within 0.06 mm (docs/tracker_speed.md).
+TRACK_LM = LMSettings(max_iters=20, f_tol=3e-4, x_tol=3e-4)
 
 
 @dataclass(frozen=True)
@@ -30,7 +36,7 @@ class SolveOptions:
     reweights: int = 2
     step_tol: float = 1e-3
     skip_coarse_px: float = 0.1
-    lm: LMSettings = field(default_factory=lambda: LMSettings(max_iters=20, f_tol=1e-4))
+    lm: LMSettings = field(default_factory=lambda: TRACK_LM)
 
 
 DEFAULT_SOLVE = SolveOptions()
@@ -85,7 +91,7 @@ def _refine(
     given, a problem already built at ``pose``); counts the evaluations in ``out``."""
     for k in range(max(1, options.reweights)):
         prob = first if k == 0 and first is not None else PoseProblem(model, frame, pose, group.dofs, pts, options.fit)
-        res = levenberg_marquardt(prob.objective, prob.x0, options.lm)
+        res = levenberg_marquardt_normal(prob.normal, prob.x0, options.lm)
         out.n_evals += res.n_evals
         step = float(np.linalg.norm(res.x - prob.x0))
         pose = prob.pose(res.x)
@@ -97,9 +103,16 @@ def _refine(
 def group_errors(
     model: TrackModel, frame: FrameImages, pose: np.ndarray, groups: Sequence[Group], options: FitOptions
 ) -> np.ndarray:
-    """(G,) RMS error (colour units) of each group's points at ``pose``, colour weights at ``pose``."""
+    """(G,) RMS error (colour units) of each group's points at ``pose``, colour weights at ``pose``
+    (its soft limits' rows included). One problem over all the groups' points: a point's rows and
+    colour weights do not depend on the group it is counted in."""
+    parts = np.unique(np.concatenate([g.parts for g in groups]))
+    dofs = np.unique(np.concatenate([g.dofs for g in groups]))
+    prob = PoseProblem(model, frame, pose, dofs, part_points(model, parts), options, compact=False)
+    sq, rows, lim_sq = prob.point_squares(prob.x0)
+    lim_dof = prob.dofs[prob.lim_col]
     out = np.empty(len(groups))
     for g, group in enumerate(groups):
-        prob = PoseProblem(model, frame, pose, group.dofs, part_points(model, group.parts), options)
-        out[g] = prob.rms(prob.x0)
+        on, lim = np.isin(prob.part, group.parts), np.isin(lim_dof, group.dofs)
+        out[g] = np.sqrt((sq[on].sum() + lim_sq[lim].sum()) / max(1, rows[on].sum() + lim.sum()))
     return out
