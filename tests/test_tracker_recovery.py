@@ -63,12 +63,12 @@ def test_search_grid_and_choice():
     turned = Rotation.from_rotvec(rv).apply(axis)
     np.testing.assert_allclose(turned, np.repeat(np.vstack([dirs, -axis[None], axis[None]]), 2, axis=0), atol=1e-9)
     # silhouettes first (within tol), then the fit error
-    pick = dict(tol=10, slack=0.25, margin=0.1)
+    pick = dict(tol=10, slack=0.25, margin=0.1, blind_margin=0.1)
     assert choose(np.array([100, 104, 300]), np.array([9.0, 5.0, 1.0]), **pick) == 1
     assert choose(np.array([100, 140, 300]), np.array([9.0, 5.0, 1.0]), **pick) == 0
     assert choose(np.array([300, 100, 140]), np.array([5.0, 9.0, 6.0]), **pick) == 2  # not 1: its colours
     assert choose(np.array([100, 100]), np.array([9.0, 8.5]), **pick) == 0  # not better by the margin
-    assert suspicion(50.0, [10.0, 10.0]) == 0 and suspicion(15.0, [10.0, 10.0, 11.0]) == 1.5
+    assert suspicion(50.0, []) == 0 and suspicion(50.0, [10.0, 10.0]) == 5 and suspicion(15.0, [10.0, 10.0, 11.0]) == 1.5
 
 
 def test_auto_start_keeps_the_knees_straight_where_the_silhouettes_say_so():

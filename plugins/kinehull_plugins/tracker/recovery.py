@@ -1,4 +1,5 @@
-"""Lost limbs: detecting one (its fit error jumps) and re-acquiring it (issue 10, item 5).
+"""Lost limbs: detecting one (its fit error jumps, or its points leave the silhouettes) and
+re-acquiring it (issue 10, item 5).
 
 A limb fitted into a local minimum often lies on top of another part, inside the silhouettes,
 where the colour and silhouette terms barely see it; what does see it is the silhouette it leaves
@@ -9,50 +10,67 @@ decides only between hypotheses that explain the silhouettes equally well (``cho
 The hypotheses for a limb (``limb_hypotheses``): its segment pointed in each of a set of
 directions, twisted about itself, with every hinge below it at each of a few angles; the best
 few, refined by LM, compete with the tracked fit and with a fit started from the previous frame's
-limb (zero velocity).
+limb (zero velocity) and with the tracked limb twisted about its own axis (``twisted``: the
+silhouettes cannot see an arm's twist, nor tell an elbow bent one way from the upper arm turned
+180 degrees with the elbow bent the other way; only the colours can).
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from kinehull.geometry.rigid import rotation_angle_deg
 from kinehull_plugins.aligner.frames import FrameImages
 
 from .groups import Group
 from .model import TrackModel, evenly_spread
-from .problem import FitOptions
-from .solve import SolveOptions, fit_frame, group_errors
+from .problem import FitOptions, PoseProblem
+from .solve import SolveOptions, fit_frame, group_errors, part_points
 
 
 @dataclass(frozen=True)
 class RecoveryOptions:
     """error_jump: a limb is suspect when its fit error exceeds this multiple of the median of its
-    last ``history`` accepted errors. search_width: coverage is scored on the pyramid level whose
+    last ``history`` accepted errors (from its second frame on). outside_share, outside_px: a limb
+    is also suspect when more than this share of its (point, camera) pairs lie more than
+    ``outside_px`` pixels outside the silhouettes (no history needed: a limb lost for good, whose
+    history is the bad one, or lost in the first frames). search_width: coverage is scored on the pyramid level whose
     width is nearest this (pixels; coarse, so that the model's points fill a part's footprint).
-    directions, twists, hinge_deg: the search grid (``limb_hypotheses``). refine: the best search
+    directions, twists, hinge_deg: the search grid (``limb_hypotheses``). twists_deg: the tracked
+    limb turned about its own axis by each of these (degrees), with its hinges as fitted and
+    negated (``twisted``), each LM-refined. refine: the best search
     hypotheses refined by LM. points_per_part: points per part the search projects.
     coverage_tol: hypotheses whose silhouette mismatch is within this share of the silhouettes'
     pixels of the best one's count as equal, and the lowest fit error among them wins;
     error_slack: no hypothesis with a fit error above ``1 + error_slack`` times the tracked one's;
-    keep_margin: the tracked fit stays unless another beats its error by this share (``choose``).
-    min_move: a chosen hypothesis is a recovery (reported) when some joint or tip of the limb moved
-    this far (metres) from the tracked fit. enabled: False turns detection and recovery off."""
+    keep_margin: the tracked fit stays unless another beats its error by this share (``choose``);
+    blind_margin: the same for a candidate that explains the silhouettes no better than the
+    tracked fit (a twist, a mirror: the colours alone decide).
+    min_move, min_turn_deg: a chosen hypothesis is a recovery (kept and reported) when some joint
+    or tip of the limb moved this far (metres) from the tracked fit, or some joint of the limb
+    turned this far (degrees: a twist moves no joint). enabled: False turns detection and recovery off."""
 
     error_jump: float = 1.25
     history: int = 10
+    outside_share: float = 0.05
+    outside_px: float = 2.0
     search_width: int = 80
     directions: int = 48
     twists: int = 4
+    twists_deg: tuple[float, ...] = (90.0, 180.0, 270.0)
     hinge_deg: tuple[float, ...] = (-135.0, -90.0, -45.0, 0.0, 45.0, 90.0, 135.0)
     refine: int = 3
     points_per_part: int = 80
     coverage_tol: float = 0.01
     error_slack: float = 0.25
     keep_margin: float = 0.1
+    blind_margin: float = 0.25
     min_move: float = 0.05
+    min_turn_deg: float = 30.0
     enabled: bool = True
 
 
@@ -172,6 +190,28 @@ def limb_hypotheses(model: TrackModel, group: Group, pose: np.ndarray, options: 
     return out
 
 
+def twisted(model: TrackModel, group: Group, pose: np.ndarray, twists_deg: Sequence[float]) -> np.ndarray:
+    """(2 T, n_dof) copies of ``pose`` with the group's first ball joint turned about its segment's
+    own axis by each of ``twists_deg`` (T,), then the same with every hinge below it negated too
+    (the mirror: an elbow bent one way, or the upper arm turned half a turn and the elbow bent the
+    other way, casts the same silhouette). Empty when the group has no ball joint."""
+    tree = model.tree
+    slices = list(tree.dof_slices().values())[2:]
+    joints = [j for j in range(len(tree.joint_names)) if slices[j].start in group.dofs]
+    balls = [j for j in joints if not tree.is_hinge[j]]
+    if not balls:
+        return np.empty((0, len(pose)))
+    sl, axis = slices[balls[0]], segment_axes(model)[balls[0]]
+    turns = Rotation.from_rotvec(np.radians(np.asarray(twists_deg, dtype=np.float64))[:, None] * axis)
+    out = np.repeat(pose[None], len(twists_deg), axis=0)
+    out[:, sl] = (Rotation.from_rotvec(pose[sl]) * turns).as_rotvec()
+    mirrored = out.copy()
+    for j in joints:
+        if tree.is_hinge[j]:
+            mirrored[:, slices[j]] *= -1
+    return np.concatenate([out, mirrored])
+
+
 def subsample(model: TrackModel, parts: np.ndarray, n: int) -> np.ndarray:
     """Indices of up to ``n`` evenly spread model points on each of ``parts``."""
     out = []
@@ -207,32 +247,64 @@ def distinct_best(scores: np.ndarray, landmarks: np.ndarray, k: int, spacing: fl
     return taken
 
 
-def choose(mismatch: np.ndarray, error: np.ndarray, tol: float, slack: float, margin: float) -> int:
+def choose(
+    mismatch: np.ndarray, error: np.ndarray, tol: float, slack: float, margin: float, blind_margin: float
+) -> int:
     """The candidate to keep, candidate 0 being the tracked fit (or the plain start): of those whose
     fit error is at most ``1 + slack`` times candidate 0's, the ones within ``tol`` pixels of their
-    least silhouette mismatch, and of these the one with the least fit error; candidate 0 stays
-    if it is among them and the winner's error is not ``margin`` (a share) below its own.
+    least silhouette mismatch, and of these the one with the least fit error; while candidate 0 is
+    among them, another counts only if its error is ``margin`` (a share) below candidate 0's, or
+    ``blind_margin`` where it explains the silhouettes no better than candidate 0 (by ``tol``).
 
     Why the slack: a limb can lower the mismatch by moving into the silhouette another lost limb
     left unexplained, at a much higher colour error; a re-acquired limb fits its colours too. Why
-    the margin: where the images barely fix a DOF (an arm's twist about itself) a hypothesis can
-    win by a hair and be far off."""
+    the margins: where the images barely fix a DOF (an arm's twist about itself) a hypothesis can
+    win by a hair and be far off; where the silhouettes cannot tell two candidates apart, the
+    colours alone decide, and an estimated model's colours can put a wrong twist well below the
+    true one."""
     ok = np.flatnonzero(error <= (1 + slack) * error[0])
     near = ok[mismatch[ok] <= mismatch[ok].min() + tol]
-    best = int(near[np.argmin(error[near])])
-    return 0 if 0 in near and error[best] > (1 - margin) * error[0] else best
+    if 0 in near:
+        need = np.where(mismatch[near] < mismatch[0] - tol, margin, blind_margin)
+        near = near[(near == 0) | (error[near] <= (1 - need) * error[0])]
+    return int(near[np.argmin(error[near])])
 
 
 def suspicion(error: float, history: list[float]) -> float:
-    """A limb's error ``error`` over the median of its recent errors (0 before 3 of them)."""
-    return error / float(np.median(history)) if len(history) >= 3 else 0.0
+    """A limb's error ``error`` over the median of its recent errors (0 without any)."""
+    return error / float(np.median(history)) if history else 0.0
+
+
+@dataclass(frozen=True)
+class LimbChecks:
+    """Per group at one fitted pose: error (G,) RMS residual (colour units, as ``group_errors``);
+    outside (G,) share of its (point, camera) pairs more than the given pixels outside the
+    silhouettes."""
+
+    error: np.ndarray
+    outside: np.ndarray
+
+
+def limb_checks(
+    model: TrackModel, frame: FrameImages, pose: np.ndarray, groups: Sequence[Group], fit: FitOptions, px: float
+) -> LimbChecks:
+    """Both figures of each group at ``pose`` from one residual evaluation per group."""
+    error, outside = np.empty(len(groups)), np.empty(len(groups))
+    for g, group in enumerate(groups):
+        prob = PoseProblem(model, frame, pose, group.dofs, part_points(model, group.parts), fit)
+        r, _ = prob.evaluate(prob.x0, False)
+        error[g] = np.sqrt(r @ r / max(1, prob.n_rows + len(prob.lim_col)))
+        n_sil = len(r) - 3 * len(prob.sel_weight) - len(prob.lim_col)  # the silhouette rows come first
+        outside[g] = float((r[:n_sil] > px * np.sqrt(fit.alpha)).sum() / max(1, len(prob.sel_index)))
+    return LimbChecks(error, outside)
 
 
 @dataclass(frozen=True)
 class LimbFix:
     """The outcome of one recovery attempt: pose (n_dof,) with the limb's DOF chosen; error: the
-    limb's fit error there; recovered: the limb moved (``RecoveryOptions.min_move``) from the
-    tracked fit; source: which hypothesis won (``tracked``, ``previous`` or ``search``)."""
+    limb's fit error there; recovered: the limb moved or turned (``RecoveryOptions.min_move``,
+    ``min_turn_deg``) from the tracked fit; source: which hypothesis won (``tracked``,
+    ``previous``, ``search``, ``twist`` or ``mirror``)."""
 
     pose: np.ndarray
     error: float
@@ -259,10 +331,10 @@ class LimbScorer:
     def best(self, poses: np.ndarray, fit: FitOptions) -> tuple[int, np.ndarray]:
         """The index ``choose`` keeps of poses (K, n_dof), poses[0] the reference candidate, and the
         (K,) fit errors."""
-        err = np.array([group_errors(self.model, self.frame, p, [self.group], fit)[0] for p in poses])
+        err = group_errors_at(self.model, self.frame, poses, self.group, fit)
         tol = self.options.coverage_tol * self.coverage.total
         o = self.options
-        return choose(self.mismatch(poses), err, tol, o.error_slack, o.keep_margin), err
+        return choose(self.mismatch(poses), err, tol, o.error_slack, o.keep_margin, o.blind_margin), err
 
 
 def recover_limb(
@@ -274,22 +346,43 @@ def recover_limb(
     solve: SolveOptions,
     options: RecoveryOptions = DEFAULT_RECOVERY,
 ) -> LimbFix:
-    """Re-acquire ``group`` in ``frame``: the tracked pose (n_dof,) against an LM fit from the
-    previous frame's limb (``previous``, or None) and from the ``refine`` best search hypotheses,
-    kept by ``choose``."""
+    """Re-acquire ``group`` in ``frame``: the tracked pose (n_dof,) against LM fits from the
+    previous frame's limb (``previous``, or None), from the tracked limb twisted and mirrored
+    (``twisted``) and from the ``refine`` best search hypotheses, kept by ``choose``."""
     scorer = LimbScorer(model, frame, tracked, group, options)
     grid = limb_hypotheses(model, group, tracked, options)
     best = distinct_best(
         scorer.mismatch(grid), limb_landmarks(model, group, grid), options.refine, 2 * options.min_move
     )
     starts = [("previous", _with_limb(tracked, previous, group))] if previous is not None else []
+    turned = twisted(model, group, tracked, options.twists_deg)
+    half = len(turned) // 2
+    starts += [("twist" if i < half else "mirror", p) for i, p in enumerate(turned)]
     starts += [("search", grid[i]) for i in best]
     candidates = [("tracked", tracked)] + [(s, fit_frame(model, frame, p, [group], solve).pose) for s, p in starts]
     poses = np.stack([p for _, p in candidates])
+    marks = limb_landmarks(model, group, poses)
+    moved = np.linalg.norm(marks - marks[0], axis=-1).max(axis=1)  # (K,) metres from the tracked fit
     i, err = scorer.best(poses, solve.fit)
-    marks = limb_landmarks(model, group, poses[[0, i]])
-    moved = float(np.linalg.norm(marks[1] - marks[0], axis=-1).max())
-    return LimbFix(poses[i], float(err[i]), moved > options.min_move, candidates[i][0])
+    recovered = i > 0 and (
+        moved[i] > options.min_move or turn_deg(model, group, poses[0], poses[i]) > options.min_turn_deg
+    )
+    return LimbFix(poses[i], float(err[i]), bool(recovered), candidates[i][0])
+
+
+def group_errors_at(
+    model: TrackModel, frame: FrameImages, poses: np.ndarray, group: Group, fit: FitOptions
+) -> np.ndarray:
+    """(H,) the group's fit error at each of poses (H, n_dof)."""
+    return np.array([group_errors(model, frame, p, [group], fit)[0] for p in poses])
+
+
+def turn_deg(model: TrackModel, group: Group, a: np.ndarray, b: np.ndarray) -> float:
+    """The largest rotation (degrees) between poses a and b (n_dof,) of any joint of the group."""
+    tree = model.tree
+    joints = np.flatnonzero(np.isin(tree.children, group.parts))
+    R = tree.joint_rotations(np.stack([a, b]))[:, joints]
+    return float(rotation_angle_deg(np.swapaxes(R[0], -1, -2) @ R[1]).max()) if len(joints) else 0.0
 
 
 def _with_limb(pose: np.ndarray, source: np.ndarray, group: Group) -> np.ndarray:

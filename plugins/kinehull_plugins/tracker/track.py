@@ -16,7 +16,7 @@ from .groups import Group, limbs, whole
 from .inputs import MIN_VIEWS, views_of_subject
 from .model import TrackModel
 from .prediction import predict
-from .recovery import DEFAULT_RECOVERY, LimbScorer, RecoveryOptions, recover_limb, suspicion
+from .recovery import DEFAULT_RECOVERY, LimbScorer, RecoveryOptions, limb_checks, recover_limb, suspicion
 from .solve import DEFAULT_SOLVE, SolveOptions, fit_frame, group_errors
 
 METHODS = ("hierarchical", "all-at-once")
@@ -105,9 +105,11 @@ def track(
                 guess[dofs] = poses[fitted[-1], dofs]
             fit = fit_frame(model, frame, guess, groups, options.solve)
             poses[k] = fit.pose
-            errors[k] = group_errors(model, frame, fit.pose, limb_groups, options.solve.fit)
+            checks = limb_checks(model, frame, fit.pose, limb_groups, options.solve.fit, options.recovery.outside_px)
+            errors[k] = checks.error
             if options.recovery.enabled:
-                _recover(model, frame, k, result, limb_groups, history, options, fitted[-1] if fitted else None)
+                previous = fitted[-1] if fitted else None
+                _recover(model, frame, k, result, limb_groups, history, options, previous, checks.outside)
             fitted.append(k)
             seconds[k], evals[k] = time.perf_counter() - t0, fit.n_evals
             if progress is not None:
@@ -139,24 +141,29 @@ def _recover(
     history: list[list[float]],
     options: TrackOptions,
     previous: int | None,
+    outside: np.ndarray,
 ) -> None:
     """Check frame k's limbs (not the root: its group is the whole body's anchor) and re-acquire
     the suspect ones in place, the most suspect first: a lost limb raises its neighbours' errors
-    too (it hides their points), and they are judged again once it is back. Every error kept enters
-    its limb's history."""
+    too (it hides their points), and they are judged again once it is back. A limb is suspect when
+    its error jumps (``suspicion`` over ``error_jump``) or ``outside`` (L,), its share of points
+    outside the silhouettes, exceeds ``outside_share``; the larger of the two multiples ranks it.
+    Every error kept enters its limb's history."""
     rec = options.recovery
     recent = [h[-rec.history :] for h in history]
     tried: set[int] = set()
     while True:
         ratio = [
-            suspicion(float(result.limb_error[k, g]), recent[g]) if g and g not in tried else 0.0
+            max(suspicion(float(result.limb_error[k, g]), recent[g]) / rec.error_jump, outside[g] / rec.outside_share)
+            if g and g not in tried
+            else 0.0
             for g in range(len(limb_groups))
         ]
         g = int(np.argmax(ratio))
-        if ratio[g] <= rec.error_jump:
+        if ratio[g] <= 1.0:
             break
         tried.add(g)
-        group, err = limb_groups[g], float(result.limb_error[k, g])
+        group, err, share = limb_groups[g], float(result.limb_error[k, g]), float(outside[g])
         result.attempts.append((k, group.name))
         before = None if previous is None else result.poses[previous]
         fix = recover_limb(model, frame, result.poses[k], before, group, options.solve, rec)
@@ -164,10 +171,12 @@ def _recover(
             result.recoveries.append((k, group.name))
             result.messages.append(
                 f"frame {frame.label or k}: limb {group.name!r} lost (fit error {err:.1f}, recent median "
-                f"{np.median(recent[g]):.1f}); re-acquired from the {fix.source} hypothesis (error {fix.error:.1f})"
+                f"{np.median(recent[g]) if recent[g] else np.nan:.1f}, {100 * share:.0f}% of its points outside the "
+                f"silhouettes); re-acquired from the {fix.source} hypothesis (error {fix.error:.1f})"
             )
             result.poses[k] = fix.pose
-            result.limb_error[k] = group_errors(model, frame, fix.pose, limb_groups, options.solve.fit)
+            checks = limb_checks(model, frame, fix.pose, limb_groups, options.solve.fit, rec.outside_px)
+            result.limb_error[k], outside = checks.error, checks.outside
     for g in range(len(limb_groups)):
         history[g].append(float(result.limb_error[k, g]))
 
