@@ -10,10 +10,21 @@ from kinehull_plugins.aligner.frames import FrameImages
 from kinehull_plugins.studio.capture import StudioCapture, StudioSpec
 from kinehull_plugins.studio.render import render_frame
 from kinehull_plugins.tracker.accuracy import limb_offsets_m, pose_accuracy
+from kinehull_plugins.tracker.groups import limbs
 from kinehull_plugins.tracker.model import studio_model
 from kinehull_plugins.tracker.problem import FitOptions
-from kinehull_plugins.tracker.recovery import choose, fibonacci_sphere, pointing, suspicion
-from kinehull_plugins.tracker.solve import SolveOptions
+from kinehull_plugins.tracker.recovery import (
+    choose,
+    fibonacci_sphere,
+    limb_checks,
+    limb_landmarks,
+    pointing,
+    recover_limb,
+    suspicion,
+    turn_deg,
+    twisted,
+)
+from kinehull_plugins.tracker.solve import SolveOptions, fit_frame, group_errors
 from kinehull_plugins.tracker.track import TrackOptions, auto_start, track
 
 
@@ -63,12 +74,14 @@ def test_search_grid_and_choice():
     turned = Rotation.from_rotvec(rv).apply(axis)
     np.testing.assert_allclose(turned, np.repeat(np.vstack([dirs, -axis[None], axis[None]]), 2, axis=0), atol=1e-9)
     # silhouettes first (within tol), then the fit error
-    pick = dict(tol=10, slack=0.25, margin=0.1, blind_margin=0.1)
+    pick = dict(tol=10, slack=0.25, margin=0.1)
     assert choose(np.array([100, 104, 300]), np.array([9.0, 5.0, 1.0]), **pick) == 1
     assert choose(np.array([100, 140, 300]), np.array([9.0, 5.0, 1.0]), **pick) == 0
     assert choose(np.array([300, 100, 140]), np.array([5.0, 9.0, 6.0]), **pick) == 2  # not 1: its colours
     assert choose(np.array([100, 100]), np.array([9.0, 8.5]), **pick) == 0  # not better by the margin
-    assert suspicion(50.0, []) == 0 and suspicion(50.0, [10.0, 10.0]) == 5 and suspicion(15.0, [10.0, 10.0, 11.0]) == 1.5
+    assert (
+        suspicion(50.0, []) == 0 and suspicion(50.0, [10.0, 10.0]) == 5 and suspicion(15.0, [10.0, 10.0, 11.0]) == 1.5
+    )
 
 
 def test_auto_start_keeps_the_knees_straight_where_the_silhouettes_say_so():
@@ -83,3 +96,77 @@ def test_auto_start_keeps_the_knees_straight_where_the_silhouettes_say_so():
     assert acc.angle_deg[0, acc.is_hinge].max() < 10, dict(zip(acc.joint_names, acc.angle_deg[0].round(1)))
     _, off = limb_offsets_m(model.tree, found, cap.subject.tree, cap.poses[:1], model.tips())
     assert off.max() < 0.05, off.round(3)
+
+
+def test_a_leg_lost_in_the_first_frame_is_re_acquired_there(kick):
+    """No error history yet: the leg started sideways, its points outside the silhouettes, is
+    suspect in frame 0 and re-acquired there; without recovery it stays out."""
+    model, frames, truth = kick
+    start = truth[0].copy()
+    start[model.tree.dof_slices()["right_hip"]] = [0.0, np.radians(90.0), 0.0]
+    off_opts = TrackOptions(recovery=dataclasses.replace(TrackOptions().recovery, enabled=False))
+    _, lost = limb_offsets_m(
+        model.tree, track(model, frames[:2], start, off_opts).poses, model.tree, truth[:2], model.tips()
+    )
+    assert (lost.max(axis=1) > 0.5).all(), lost.round(3)
+    res = track(model, frames[:2], start, TrackOptions())
+    assert res.attempts[0] == (0, "right_hip") and (0, "right_hip") in res.recoveries
+    _, off = limb_offsets_m(model.tree, res.poses, model.tree, truth[:2], model.tips())
+    assert off.max() < 0.03, off.round(3)
+
+
+@pytest.fixture(scope="module")
+def bent_arm():
+    """One frame at 160x120: the left elbow bent 70 degrees, the upper arm raised 60 degrees forward."""
+    cap = StudioCapture(StudioSpec(motion="turntable:0", frames=1, width=160, height=120))
+    subject = cap.subject
+    model = studio_model(subject, 200, light=cap.spec.light)
+    slices = subject.tree.dof_slices()
+    pose = subject.rest_pose()
+    pose[slices["left_shoulder"]] = [np.radians(-60.0), 0.0, 0.0]
+    pose[slices["left_elbow"]] = np.radians(70.0)
+    fr = render_frame(subject, pose, cap.true_cameras, light=cap.spec.light)
+    return model, FrameImages(tuple(cap.cameras), np.stack(fr.images), np.stack(fr.masks), "000000"), pose
+
+
+def test_twisted_and_mirrored_hypotheses(bent_arm):
+    model, _, pose = bent_arm
+    group = limbs(model.tree)[1]
+    assert group.name == "left_shoulder"
+    turned = twisted(model, group, pose, (90.0, 180.0, 270.0))
+    assert len(turned) == 6
+    elbow = model.tree.joint_names.index("left_elbow")
+    centres = model.tree.joint_centres(np.vstack([pose[None], turned]))
+    np.testing.assert_allclose(centres[1:, elbow], np.repeat(centres[:1, elbow], 6, axis=0), atol=1e-9)  # on the axis
+    tip = limb_landmarks(model, group, np.vstack([pose[None], turned]))[:, -1]
+    hand = np.linalg.norm(tip[1:] - tip[0], axis=1)
+    assert hand[:3].min() > 0.1 and hand[[3, 5]].min() > 0.1  # a twist moves the bent arm's hand ...
+    assert hand[4] < 0.05  # ... but the mirror (half a turn, elbow negated) keeps it: the same silhouette
+    assert turn_deg(model, group, pose, turned[4]) == pytest.approx(180.0, abs=1e-6)  # yet the arm turned
+    assert twisted(model, limbs(model.tree)[0], pose, (180.0,)).shape == (0, len(pose))  # the root: none
+
+
+def test_a_mirrored_arm_is_turned_back(bent_arm):
+    """The upper arm turned half a turn with the elbow bent the other way: the silhouettes barely
+    tell it from the truth, the colours do; recovery takes the mirror back."""
+    model, frame, pose = bent_arm
+    group = limbs(model.tree)[1]
+    mirror = twisted(model, group, pose, (180.0,))[1]
+    tracked = fit_frame(model, frame, mirror, [group], SolveOptions()).pose
+    fix = recover_limb(model, frame, tracked, None, group, SolveOptions())
+    assert fix.recovered and fix.source in ("twist", "mirror"), fix.source
+    acc = pose_accuracy(model.tree, fix.pose, model.tree, pose)
+    assert acc.angle_deg[0, :2].max() < 5, acc.angle_deg[0, :2]  # shoulder and elbow
+
+
+def test_limb_checks_match_the_fit_error_and_see_a_limb_outside(bent_arm):
+    model, frame, pose = bent_arm
+    groups = limbs(model.tree)
+    fit = SolveOptions().fit
+    checks = limb_checks(model, frame, pose, groups, fit, 2.0)
+    np.testing.assert_allclose(checks.error, group_errors(model, frame, pose, groups, fit), rtol=1e-12)
+    assert checks.outside.max() < 0.02
+    off = pose.copy()
+    off[model.tree.dof_slices()["right_hip"]] = [np.radians(-70.0), 0.0, 0.0]
+    moved = limb_checks(model, frame, off, groups, fit, 2.0).outside
+    assert moved[[g.name for g in groups].index("right_hip")] > 0.2 and moved[1] < 0.02

@@ -47,9 +47,7 @@ class RecoveryOptions:
     coverage_tol: hypotheses whose silhouette mismatch is within this share of the silhouettes'
     pixels of the best one's count as equal, and the lowest fit error among them wins;
     error_slack: no hypothesis with a fit error above ``1 + error_slack`` times the tracked one's;
-    keep_margin: the tracked fit stays unless another beats its error by this share (``choose``);
-    blind_margin: the same for a candidate that explains the silhouettes no better than the
-    tracked fit (a twist, a mirror: the colours alone decide).
+    keep_margin: the tracked fit stays unless another beats its error by this share (``choose``).
     min_move, min_turn_deg: a chosen hypothesis is a recovery (kept and reported) when some joint
     or tip of the limb moved this far (metres) from the tracked fit, or some joint of the limb
     turned this far (degrees: a twist moves no joint). enabled: False turns detection and recovery off."""
@@ -68,7 +66,6 @@ class RecoveryOptions:
     coverage_tol: float = 0.01
     error_slack: float = 0.25
     keep_margin: float = 0.1
-    blind_margin: float = 0.25
     min_move: float = 0.05
     min_turn_deg: float = 30.0
     enabled: bool = True
@@ -247,27 +244,20 @@ def distinct_best(scores: np.ndarray, landmarks: np.ndarray, k: int, spacing: fl
     return taken
 
 
-def choose(
-    mismatch: np.ndarray, error: np.ndarray, tol: float, slack: float, margin: float, blind_margin: float
-) -> int:
+def choose(mismatch: np.ndarray, error: np.ndarray, tol: float, slack: float, margin: float) -> int:
     """The candidate to keep, candidate 0 being the tracked fit (or the plain start): of those whose
     fit error is at most ``1 + slack`` times candidate 0's, the ones within ``tol`` pixels of their
-    least silhouette mismatch, and of these the one with the least fit error; while candidate 0 is
-    among them, another counts only if its error is ``margin`` (a share) below candidate 0's, or
-    ``blind_margin`` where it explains the silhouettes no better than candidate 0 (by ``tol``).
+    least silhouette mismatch, and of these the one with the least fit error; candidate 0 stays
+    if it is among them and the winner's error is not ``margin`` (a share) below its own.
 
     Why the slack: a limb can lower the mismatch by moving into the silhouette another lost limb
     left unexplained, at a much higher colour error; a re-acquired limb fits its colours too. Why
-    the margins: where the images barely fix a DOF (an arm's twist about itself) a hypothesis can
-    win by a hair and be far off; where the silhouettes cannot tell two candidates apart, the
-    colours alone decide, and an estimated model's colours can put a wrong twist well below the
-    true one."""
+    the margin: where the images barely fix a DOF (an arm's twist about itself) a hypothesis can
+    win by a hair and be far off."""
     ok = np.flatnonzero(error <= (1 + slack) * error[0])
     near = ok[mismatch[ok] <= mismatch[ok].min() + tol]
-    if 0 in near:
-        need = np.where(mismatch[near] < mismatch[0] - tol, margin, blind_margin)
-        near = near[(near == 0) | (error[near] <= (1 - need) * error[0])]
-    return int(near[np.argmin(error[near])])
+    best = int(near[np.argmin(error[near])])
+    return 0 if 0 in near and error[best] > (1 - margin) * error[0] else best
 
 
 def suspicion(error: float, history: list[float]) -> float:
@@ -334,7 +324,7 @@ class LimbScorer:
         err = group_errors_at(self.model, self.frame, poses, self.group, fit)
         tol = self.options.coverage_tol * self.coverage.total
         o = self.options
-        return choose(self.mismatch(poses), err, tol, o.error_slack, o.keep_margin, o.blind_margin), err
+        return choose(self.mismatch(poses), err, tol, o.error_slack, o.keep_margin), err
 
 
 def recover_limb(
