@@ -50,7 +50,8 @@ class RecoveryOptions:
     keep_margin: the tracked fit stays unless another beats its error by this share (``choose``).
     min_move, min_turn_deg: a chosen hypothesis is a recovery (kept and reported) when some joint
     or tip of the limb moved this far (metres) from the tracked fit, or some joint of the limb
-    turned this far (degrees: a twist moves no joint). enabled: False turns detection and recovery off."""
+    turned this far (degrees: a twist moves no joint) back towards the previous frame's limb.
+    enabled: False turns detection and recovery off."""
 
     error_jump: float = 1.25
     history: int = 10
@@ -292,8 +293,8 @@ def limb_checks(
 @dataclass(frozen=True)
 class LimbFix:
     """The outcome of one recovery attempt: pose (n_dof,) with the limb's DOF chosen; error: the
-    limb's fit error there; recovered: the limb moved or turned (``RecoveryOptions.min_move``,
-    ``min_turn_deg``) from the tracked fit; source: which hypothesis won (``tracked``,
+    limb's fit error there; recovered: the limb moved, or turned back towards the previous frame,
+    from the tracked fit (``RecoveryOptions.min_move``, ``min_turn_deg``); source: which hypothesis won (``tracked``,
     ``previous``, ``search``, ``twist`` or ``mirror``)."""
 
     pose: np.ndarray
@@ -354,9 +355,11 @@ def recover_limb(
     marks = limb_landmarks(model, group, poses)
     moved = np.linalg.norm(marks - marks[0], axis=-1).max(axis=1)  # (K,) metres from the tracked fit
     i, err = scorer.best(poses, solve.fit)
-    recovered = i > 0 and (
-        moved[i] > options.min_move or turn_deg(model, group, poses[0], poses[i]) > options.min_turn_deg
-    )
+    turn = turn_deg(model, group, poses[0], poses[i])
+    # a turn the silhouettes cannot see (a twist, a mirror) is kept only back towards the last frame:
+    # an estimated model's colours can drag a straight arm's twist away from its motion (the demo)
+    back = previous is None or turn_deg(model, group, poses[i], previous) < turn_deg(model, group, poses[0], previous)
+    recovered = i > 0 and (moved[i] > options.min_move or (turn > options.min_turn_deg and back))
     return LimbFix(poses[i], float(err[i]), bool(recovered), candidates[i][0])
 
 
