@@ -58,9 +58,19 @@ class TrackerParams(Params):
         description="'human': the model must have the studio's 9-part, 22-DOF skeleton (names, topology, hinges); "
         "'any': track any kinematic tree",
     )
-    recovery: bool = Field(True, description="detect lost limbs (fit error jumps) and re-acquire them, with a warning")
+    recovery: bool = Field(
+        True,
+        description="detect lost limbs (fit error jumps, points outside the silhouettes) and re-acquire them, "
+        "with a warning",
+    )
     recovery_error_jump: float = Field(
         RecoveryOptions.error_jump, gt=1, description="a limb is suspect above this multiple of its recent median error"
+    )
+    recovery_outside_share: float = Field(
+        RecoveryOptions.outside_share,
+        gt=0,
+        description="a limb is also suspect when more than this share of its (point, camera) pairs lie over 2 px "
+        "outside the silhouettes (needs no history; 1: off)",
     )
 
 
@@ -99,7 +109,9 @@ class HierarchicalTracker(Stage):
             tm = _subsampled(TrackModel.of(model), p.max_points_per_part)
         except ValueError as exc:
             raise StageError(f"the body model cannot be tracked: {exc}") from None
-        recovery = RecoveryOptions(error_jump=p.recovery_error_jump, enabled=p.recovery)
+        recovery = RecoveryOptions(
+            error_jump=p.recovery_error_jump, outside_share=p.recovery_outside_share, enabled=p.recovery
+        )
         options = TrackOptions(self.method, p.prediction_gain, self._solve_options(tm, p), recovery)
         frames = _Frames(sequence)
         if p.initial_pose is not None:
