@@ -21,7 +21,7 @@ from kinehull_plugins.sources.acquisition import (
     StudioAcquisition,
     StudioAcquisitionParams,
 )
-from kinehull_plugins.studio.body import JOINT_NAMES
+from kinehull_plugins.studio.body import JOINT_NAMES, ArticulatedHuman
 
 TINY = ["--frames", "4", "--cameras", "4", "--width", "96", "--height", "72"]
 
@@ -108,3 +108,8 @@ def test_body_model_pipeline_on_an_acquisition_folder(folder: Path, tmp_path: Pa
     for joint in ("left_shoulder", "right_shoulder", "left_hip", "right_hip"):
         assert scalars[f"{joint}_centre_mm"] < 25, (joint, scalars)
     assert scalars["axis_max_deg"] < 3 and scalars["parts_right_pct"] > 50
+    # each hinge's angle grows the way the body bends (its reference pose is the studio's rest, whose
+    # part frames are the world's): a reversed axis doubled the tracker's hinge errors
+    true_axes = ArticulatedHuman().tree.hinge_axes
+    for j in np.flatnonzero(model.tree.is_hinge):
+        assert model.tree.hinge_axes[j] @ true_axes[j] > 0.99, model.tree.joint_names[j]

@@ -4,6 +4,7 @@ exact joints and exact moving/still sets give the true tree and (nearly) every p
 from __future__ import annotations
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from kinehull.artifacts import SurfacePoints
 from kinehull.geometry.rigid import invert, to_matrix
@@ -11,6 +12,8 @@ from kinehull_plugins.model.assemble import (
     ExerciseResult,
     assemble,
     centre_on_axis,
+    flexion_sign,
+    frames_in_still_pose,
     informative_frames,
     joint_depths,
     pose_subtree,
@@ -62,6 +65,9 @@ def test_assembly_from_exact_exercises_gives_the_true_model() -> None:
         rel = np.linalg.inv(M[:, 0]) @ M[:, JOINT_CHILD[j]]
         candidates = G[None] @ rel @ invert(G)[None]
         posed = pose_subtree(ex.moving, candidates, ref_points, ex.centre, 0.05)
+        if hinge:  # the exercise bends the limb the body's way: the true axis stays, a reversed one turns
+            assert flexion_sign(candidates, ex.moving, posed, ex.centre, ex.axis) == 1.0, name
+            assert flexion_sign(candidates, ex.moving, posed, ex.centre, -ex.axis) == -1.0, name
         exercises[name] = ExerciseResult(ex.centre, ex.axis, 0.0, posed, ex.still)
     labels = subtree_labels(ref_points, BODY_SHAPE, exercises, 0.05)
     assert (labels == ref_parts).mean() > 0.95  # the misses lie at the joints, between sparse samples
@@ -98,6 +104,35 @@ def test_a_hinge_centre_moves_along_its_axis_to_the_middle_of_the_limb() -> None
     found = centre_on_axis(np.array([0.0, 0.012, 0.0]), axis, limb, 0.03)
     assert np.linalg.norm(found) < 1e-3
     assert np.array_equal(centre_on_axis(np.ones(3), axis, limb, 0.03), np.ones(3))  # no points near: unchanged
+
+
+def test_a_sparse_reference_centres_its_hinge_from_the_exercise_frames() -> None:
+    """At 160x120 the reference frame held 1 to 6 CSPs near a hinge's line, too few to centre it
+    (the demo's left knee stayed 20 mm off along its axis); every exercise frame, brought back by
+    the still part's motion, adds its CSPs: the limb bent about the axis keeps each point's place
+    along it."""
+    rng = np.random.default_rng(2)
+
+    def limb(n: int) -> tuple[np.ndarray, np.ndarray]:  # a cylinder of radius 4 cm along z, hinge axis x at 0
+        s, phi = rng.uniform(-0.2, 0.2, n), rng.uniform(0, 2 * np.pi, n)
+        x = np.stack([0.04 * np.cos(phi), 0.04 * np.sin(phi), s], axis=1)
+        return x, s < 0  # below the joint: the moving part
+
+    axis = np.array([1.0, 0.0, 0.0])
+    start = np.array([0.02, 0.0, 0.0])  # the fit put the centre 2 cm off along the axis
+    reference, _ = limb(60)
+    assert np.array_equal(centre_on_axis(start, axis, reference, 0.03), start)  # too few points near: unchanged
+    frames, still = [], []
+    for k in range(8):
+        x, moving = limb(400)
+        bend = to_matrix(Rotation.from_rotvec(np.radians(12.0 * k) * axis).as_matrix(), np.zeros(3))
+        x[moving] = x[moving] @ bend[:3, :3].T
+        sway = to_matrix(Rotation.from_rotvec([0.0, 0.0, np.radians(k)]).as_matrix(), np.array([0.01 * k, 0.0, 0.0]))
+        frames.append(x @ sway[:3, :3].T + sway[:3, 3])
+        still.append(sway)
+    around = frames_in_still_pose(frames, np.stack(still))
+    found = centre_on_axis(start, axis, np.concatenate([reference, around]), 0.03)
+    assert np.linalg.norm(found) < 2e-3
 
 
 def test_reference_frames_merge_into_the_first() -> None:

@@ -36,7 +36,9 @@ DEMO_BODY_MODEL_SETTINGS = (
     "source.height=120",
     "model.segmentation.plugin=studio-truth",
 )
-#: The demo's third job: that model tracked through a new studio clip (no data from outside the checkout).
+#: The demo's third job: that model tracked through a new studio clip (no data from outside the checkout),
+#: lit as body_model.toml lights the acquisition: the model's colours are what that light made (a
+#: Lambert-lit clip biased the legs' twist 8-15 deg from frame 0; docs/tracking.md).
 DEMO_MOCAP = "mocap.toml"
 DEMO_MOCAP_SETTINGS = (
     "source.motion=exercise:left_shoulder",
@@ -44,6 +46,7 @@ DEMO_MOCAP_SETTINGS = (
     "source.start=0",
     "source.width=160",
     "source.height=120",
+    "source.light=none",
 )
 
 

@@ -9,7 +9,7 @@ from kinehull.artifacts import GroundTruth, Metrics, Poses
 from kinehull.stage import Context, Params, Port, Stage, StageError
 from kinehull_plugins.evaluation.angle_plots import JointAngles, joint_angles, plot_joint_angles, recovered_joints
 from kinehull_plugins.evaluation.plugin import studio_truth
-from kinehull_plugins.tracker.accuracy import pose_accuracy
+from kinehull_plugins.tracker.accuracy import hinge_signs, pose_accuracy
 
 
 class MocapEvalParams(Params):
@@ -48,7 +48,9 @@ class MocapEvaluator(Stage):
         per_joint = {f"{n}_position_mm": float(v) for n, v in zip(acc.joint_names, acc.position_mean_mm)}
         per_joint |= {f"{n}_angle_rmse_deg": float(v) for n, v in zip(acc.joint_names, acc.angle_rmse_deg)}
         arrays = {"position_mm": acc.position_mm, "angle_deg": acc.angle_deg, "limb_error": poses.limb_error}
-        estimate, true = joint_angles(poses.tree, poses.params), joint_angles(truth.tree, truth.joint_params)
+        # the estimate's hinges in the truth's sense (a model's hinge axis may point either way)
+        signed = poses.params * hinge_signs(poses.tree, truth.tree)
+        estimate, true = joint_angles(poses.tree, signed), joint_angles(truth.tree, truth.joint_params)
         arrays |= angle_curves(estimate, "estimate") | angle_curves(true, "truth")
         plot: str = self.params.plot  # type: ignore[attr-defined]
         if plot:

@@ -16,9 +16,10 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.spatial import cKDTree
+from scipy.spatial.transform import Rotation
 
 from kinehull.geometry.kinematics import KinematicTree
-from kinehull.geometry.rigid import apply, rotation_angle_deg
+from kinehull.geometry.rigid import apply, invert, rotation_angle_deg
 
 
 @dataclass(frozen=True, eq=False)
@@ -94,6 +95,24 @@ def pose_subtree(
     return x
 
 
+def flexion_sign(
+    candidates: np.ndarray, moving: np.ndarray, posed: np.ndarray, centre: np.ndarray, axis: np.ndarray
+) -> float:
+    """+1 or -1: the sign that makes a hinge's angle grow the way its exercise bent it from the
+    reference pose. candidates (F, 4, 4) the subtree's map in each exercise frame, moving (M, 3) its
+    points as mapped, posed (M, 3) the same points as ``pose_subtree`` placed them (the reference
+    pose), centre (3,), unit axis (3,).
+
+    The joint fit orients an axis by the frames' rotations from the exercise's own reference frame,
+    which can lie anywhere in the range, so either sign came out (the demo model had all four hinges
+    reversed against the body's flexion). A straight limb in the reference lies at one end of the
+    range: every frame's angle from it has one sign, and that direction is the flexion."""
+    R_ref = _rotation_about(moving, posed, centre)
+    from_ref = candidates[:, :3, :3] @ R_ref.T  # (F, 3, 3): each frame's subtree turn from the reference pose
+    angles = Rotation.from_matrix(from_ref).as_rotvec() @ axis
+    return -1.0 if np.median(angles) < 0 else 1.0
+
+
 def centre_on_axis(
     centre: np.ndarray, axis: np.ndarray, points: np.ndarray, radius: float, span: float = 0.1, min_points: int = 8
 ) -> np.ndarray:
@@ -112,6 +131,15 @@ def centre_on_axis(
         return centre
     lo, hi = np.percentile(along[near], [5, 95])
     return centre + axis * (lo + hi) / 2
+
+
+def frames_in_still_pose(frames: list[np.ndarray], still_poses: np.ndarray) -> np.ndarray:
+    """(sum N_f, 3) every frame's points ``frames`` (F arrays (N_f, 3)) moved back by the still part's
+    motion ``still_poses`` (F, 4, 4), ``X_f = M_f X_ref``: the whole capture in its reference frame.
+    The moving part then lies turned about the joint, which for a hinge keeps every point's place
+    along the axis and its distance from it: what ``centre_on_axis`` measures. At 160x120 the
+    reference frame alone had 1 to 6 CSPs near each hinge line, under ``centre_on_axis``'s 8."""
+    return np.concatenate([apply(invert(M), x) for x, M in zip(frames, still_poses)])
 
 
 def joint_depths(tree: KinematicTree) -> np.ndarray:

@@ -31,6 +31,8 @@ from kinehull_plugins.model.assemble import (
     ExerciseResult,
     assemble,
     centre_on_axis,
+    flexion_sign,
+    frames_in_still_pose,
     informative_frames,
     pose_subtree,
     subtree_labels,
@@ -209,11 +211,15 @@ class FromExercises(Stage):
         relative = np.linalg.inv(poses[STILL]) @ poses[MOVING]  # the subtree against the still body, per frame
         candidates = G[None] @ relative @ invert(G)[None]
         target = ref_points.frames[0]["positions"]
-        centre = moved.centre
-        if moved.axis is not None and p.hinge_radius_m > 0:
-            centre = centre_on_axis(centre, moved.axis, target, p.hinge_radius_m)
+        centre, axis = moved.centre, moved.axis
+        if axis is not None and p.hinge_radius_m > 0:
+            # the reference's CSPs and every exercise frame's: at 160x120 the reference alone is too sparse
+            around = apply(G, frames_in_still_pose([f["positions"] for f in points.frames], poses[STILL]))
+            centre = centre_on_axis(centre, axis, np.concatenate([target, around]), p.hinge_radius_m)
         posed = pose_subtree(moved.moving, candidates, target, centre, p.near_m)
-        result = ExerciseResult(centre, moved.axis, moved.residual_mm, posed, moved.still)
+        if axis is not None:
+            axis = axis * flexion_sign(candidates, moved.moving, posed, centre, axis)
+        result = ExerciseResult(centre, axis, moved.residual_mm, posed, moved.still)
         joint = Joint(
             name,
             JOINT_PARENT[j],

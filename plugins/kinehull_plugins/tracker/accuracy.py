@@ -67,9 +67,22 @@ def wrap_angle_rad(angle: np.ndarray) -> np.ndarray:
     return np.where(wrapped == -np.pi, np.pi, wrapped)
 
 
+def hinge_signs(tree: KinematicTree, true_tree: KinematicTree) -> np.ndarray:
+    """(n_dof,) 1, and -1 at each hinge DOF of ``tree`` whose axis points against ``true_tree``'s
+    (parent frames; both trees' reference poses the same). An estimated hinge axis is a line, its
+    sign the builder's choice; with it reversed the same bend is the opposite angle, so comparing
+    the angles without this counted a bend twice (and a straight limb not at all)."""
+    signs = np.ones(tree.n_dof)
+    for j, sl in enumerate(list(tree.dof_slices().values())[2:]):
+        if tree.is_hinge[j] and float(tree.hinge_axes[j] @ true_tree.hinge_axes[j]) < 0:
+            signs[sl.start] = -1.0
+    return signs
+
+
 def pose_accuracy(tree: KinematicTree, est: np.ndarray, true_tree: KinematicTree, true: np.ndarray) -> PoseAccuracy:
     """est (F, n_dof) poses of ``tree`` against true (F, n_dof) poses of ``true_tree`` (same joint
-    names and DOF layout; the trees' sizes may differ, as an estimated model's do)."""
+    names and DOF layout; the trees' sizes may differ, as an estimated model's do, and so may the
+    signs of their hinge axes: ``hinge_signs``)."""
     if tree.joint_names != true_tree.joint_names or tree.n_dof != true_tree.n_dof:
         raise ValueError(
             f"estimated joints {tree.joint_names} ({tree.n_dof} DOF) differ from the truth's "
@@ -80,8 +93,9 @@ def pose_accuracy(tree: KinematicTree, est: np.ndarray, true_tree: KinematicTree
     Ra, Rb = tree.joint_rotations(est), true_tree.joint_rotations(true)
     ang = rotation_angle_deg(np.swapaxes(Ra, -1, -2) @ Rb)
     slices = list(tree.dof_slices().values())[2:]
+    est_hinges = est * hinge_signs(tree, true_tree)  # in the truth's sense of each hinge
     for j in np.flatnonzero(tree.is_hinge):
-        ang[:, j] = np.degrees(np.abs(wrap_angle_rad(est[:, slices[j].start] - true[:, slices[j].start])))
+        ang[:, j] = np.degrees(np.abs(wrap_angle_rad(est_hinges[:, slices[j].start] - true[:, slices[j].start])))
     R0, T0 = Rotation.from_rotvec(est[:, :3]).as_matrix(), Rotation.from_rotvec(true[:, :3]).as_matrix()
     root = rotation_angle_deg(np.swapaxes(R0, -1, -2) @ T0)
     root_mm = 1000 * np.linalg.norm(est[:, 3:6] - true[:, 3:6], axis=-1)
