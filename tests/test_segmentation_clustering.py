@@ -155,7 +155,15 @@ def test_batched_group_fits_match_the_aligner_one_group_at_a_time(registry, tmp_
     from kinehull_plugins.aligner.align import AlignOptions, align_pair
     from kinehull_plugins.aligner.csp_set import CSPSet
     from kinehull_plugins.aligner.visibility import pair_weights
-    from kinehull_plugins.segmentation.group_fit import CSPGroups, fit_best, fit_groups, group_costs, group_weights
+    from kinehull_plugins.segmentation.group_fit import (
+        CSPGroups,
+        GroupFit,
+        adopt_neighbours,
+        fit_best,
+        fit_groups,
+        group_costs,
+        group_weights,
+    )
 
     csps, frames, pieces = small_inputs(
         registry, tmp_path, "exercise:left_elbow", {"frames": 2, "width": 160, "height": 120}
@@ -191,6 +199,39 @@ def test_batched_group_fits_match_the_aligner_one_group_at_a_time(registry, tmp_
     # Several starts: each group keeps the fit of least cost, never worse than the single start's.
     best = fit_best(groups, frames[0], frames[1], np.stack([init, np.tile(np.eye(4), (8, 1, 1))]), options)
     assert (best.cost <= fit.cost * (1 + 1e-9)).all()
+    # A group whose fit is 8 cm off takes its neighbour's motion (and refits from it).
+    lost = best.motions.copy()
+    lost[3, :3, 3] += [0.08, 0, 0]
+    cost = group_costs(groups, frames[0], frames[1], lost, options)
+    others = [g for g in range(8) if g != 3]
+    moved = [shift_of(groups, best.motions, g, 3) for g in others]
+    assert min(moved) < 0.03, moved  # some group moves group 3's CSPs nearly as group 3's own fit does
+    neighbours = np.arange(8)[:, None]  # the others' only neighbour is themselves: nothing to adopt
+    neighbours[3] = others[int(np.argmin(moved))]
+    adopted = adopt_neighbours(groups, frames[0], frames[1], GroupFit(lost, cost, 0), neighbours, options)
+    assert groups.shift(adopted, best.motions)[3] < 0.02
+    assert group_costs(groups, frames[0], frames[1], adopted, options)[3] < cost[3]
+    np.testing.assert_array_equal(np.delete(adopted, 3, 0), np.delete(lost, 3, 0))  # the good fits stay
+
+
+def shift_of(groups, motions: np.ndarray, a: int, b: int) -> float:
+    """How far group b's members move under group a's motion against under its own (metres RMS)."""
+    return float(groups.shift(motions[[a] * groups.n], motions)[b])
+
+
+def test_the_continuity_score_counts_a_fit_far_from_the_prediction_more():
+    from kinehull_plugins.aligner.csp_set import CSPSet
+    from kinehull_plugins.segmentation.group_fit import CSPGroups, continuity_score
+
+    pts = np.random.default_rng(4).normal(0, 0.05, (10, 3))
+    groups = CSPGroups.of(CSPSet(pts, np.zeros((10, 3)), np.ones((10, 2), bool)), [np.arange(5), np.arange(5, 10)])
+    near = np.tile(np.eye(4), (2, 1, 1))
+    motions = near.copy()
+    motions[1, :3, 3] = [0.0, 0.3, 0.0]  # 30 cm from the prediction
+    cost = np.array([2.0, 1.0])
+    np.testing.assert_allclose(continuity_score(groups, cost, motions, near, 0.3), [2.0, 2.0])
+    np.testing.assert_array_equal(continuity_score(groups, cost, motions, None, 0.3), cost)
+    np.testing.assert_array_equal(continuity_score(groups, cost, motions, near, np.inf), cost)
 
 
 def test_the_same_seed_gives_the_same_parts(registry, tmp_path):

@@ -87,6 +87,13 @@ def piece_groups(pieces: Pieces, seeds: np.ndarray, per_group: int) -> list[np.n
     return groups
 
 
+def nearest_groups(centres: np.ndarray, k: int) -> np.ndarray:
+    """(S, min(k, S-1)) for each of S points (S, 3) the indices of its k nearest others, nearest first."""
+    d = np.linalg.norm(centres[:, None] - centres[None], axis=2)
+    np.fill_diagonal(d, np.inf)
+    return np.argsort(d, axis=1, kind="stable")[:, : min(k, len(centres) - 1)]
+
+
 def point_moments(positions: np.ndarray, group: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Per group of points: count (n,), mean (n, 3) and second moment ``E[x x^T]`` (n, 3, 3).
 

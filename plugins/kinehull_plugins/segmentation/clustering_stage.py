@@ -3,12 +3,14 @@
 1. *Groups* of contour pieces of the reference frame (frame 0), seeds spread over the CSP cloud.
 2. *Tracks*: every group's motion from frame 0 to each frame t, fitted directly (one-way: the
    group's frame-0 CSPs into frame t's images), all groups in one batched LM (``group_fit``), each
-   from two starts: its pose in frame t-1 and that pose moved on at the velocity of t-2 -> t-1.
-   No chaining of pair motions, so one frame's error is not carried into the later ones.
+   from two starts: its pose in frame t-1 and that pose moved on at the velocity of t-2 -> t-1;
+   a fit far from that prediction counts its cost more (``continuity_score``), and each group then
+   tries its nearest groups' motions (``adopt_neighbours``). No chaining of pair motions, so one
+   frame's error is not carried into the later ones.
 3. *Clusters*: truncated k-medoids on how differently two groups' tracks move their points
    (``trajectory_distances``, metres over all frames), one cluster per part.
 4. *Part motions*: per frame, each cluster's motion refitted to the CSPs of all its groups, from the
-   member's pose that explains them best.
+   member's pose that explains them best, then refined from the frame before (``fit_parts``).
 5. *Grow*: every CSP of every frame goes to the part whose motion explains it best over all frames
    (Eq. 7 on the median errors, as the dominant-motion initialiser scores them); then each part's
    motion is refitted to all frame-0 CSPs it won, and the CSPs labelled again (``grow`` rounds).
@@ -35,12 +37,13 @@ from .clustering import (
     Pieces,
     consensus_clusters,
     contour_pieces,
+    nearest_groups,
     piece_groups,
     point_moments,
     spread_seeds,
     trajectory_distances,
 )
-from .group_fit import CSPGroups, fit_best, group_costs
+from .group_fit import CSPGroups, adopt_neighbours, continuity_score, fit_best, group_costs, seen_in
 from .inputs import describe_capture, sequence_inputs
 from .point_error import motion_point_errors, sequence_point_errors
 
@@ -51,7 +54,10 @@ class ClusterOptions:
     min_group_csps: smaller groups are not tracked. outlier_distance: radius (metres of track
     distance) of a cluster (``consensus_clusters``). distinct_ratio: see ``distinct``. part_points:
     CSPs (evenly spread) of a part's refit. starts: member tracks tried as a part's start in each
-    frame. grow: refit-and-relabel rounds. align: how each motion is fitted (``group_fit``): two
+    frame. grow: refit-and-relabel rounds. continuity: metres, how far from
+    its constant-velocity prediction a fit may move its CSPs before its cost counts double
+    (``fit_best``'s ``radius``). neighbours: nearest groups whose motions a group tries in each frame
+    (``adopt_neighbours``). align: how each motion is fitted (``group_fit``): two
     pyramid levels, because a forearm's group tracked at full resolution alone lost its track in
     frame 1 of the 20-frame elbow exercise (9 cm off), with the half-resolution level first it stayed
     within 2 cm over 10 frames."""
@@ -65,6 +71,8 @@ class ClusterOptions:
     part_points: int = 1000
     starts: int = 8
     grow: int = 1
+    continuity: float = 0.3
+    neighbours: int = 3
     align: AlignOptions = AlignOptions(min_csps=0, levels=2, reweights=2, max_iters=20)
 
 
@@ -96,14 +104,21 @@ def track_groups(
     groups: CSPGroups,
     frames: list[FrameImages],
     options: AlignOptions,
+    radius: float,
+    neighbours: int,
     progress: Callable[[int, int], None] | None = None,
 ) -> np.ndarray:
     """(S, F, 4, 4) each group's motion from frame 0 to every frame (see the module docstring, 2)."""
     F = len(frames)
     poses = np.tile(np.eye(4), (groups.n, F, 1, 1))
+    _, centre, _ = point_moments(groups.csps.positions, groups.group, groups.n)
+    around = nearest_groups(centre, neighbours)
     for t in range(1, F):
-        starts = np.stack([poses[:, t - 1], predicted(poses, t)]) if t >= 2 else poses[None, :, 0]
-        poses[:, t] = fit_best(groups, frames[0], frames[t], starts, options).motions
+        # No velocity yet in frame 1: the guess (no motion) is no prediction there.
+        guess, r = predicted(poses, t), (radius if t >= 2 else np.inf)
+        starts = np.stack([poses[:, t - 1], guess]) if t >= 2 else poses[None, :, 0]
+        fit = fit_best(groups, frames[0], frames[t], starts, options, guess, r)
+        poses[:, t] = adopt_neighbours(groups, frames[0], frames[t], fit, around, options, guess, r)
         if progress is not None:
             progress(t, F - 1)
     return poses
@@ -120,19 +135,44 @@ def cluster_tracks(
     return medoids, assign, D
 
 
-def fit_parts(part_csps: CSPGroups, frames: list[FrameImages], starts: np.ndarray, options: AlignOptions) -> np.ndarray:
+def fit_parts(
+    part_csps: CSPGroups, frames: list[FrameImages], starts: np.ndarray, options: AlignOptions, radius: float
+) -> np.ndarray:
     """(P, F, 4, 4) each part's motion from frame 0: its frame-0 CSPs ``part_csps`` (P groups)
     tracked frame by frame, like a group (``track_groups``), from two starts: the best of the given
-    starts (K, P, F, 4, 4) there (least cost), and the part's own pose in frame t-1 moved on at its
-    velocity. Why its own too: the members' tracks can all be lost in some frames (the elbow's
-    forearm cluster, one or two groups, lost from frame 11 on), while the part, with all its
-    members' CSPs, keeps its track."""
+    starts (K, P, F, 4, 4) there (least ``continuity_score``), and the part's own pose in frame t-1
+    moved on at its velocity. Why its own too: the members' tracks can all be lost in some frames
+    (the elbow's forearm cluster, one or two groups, lost from frame 11 on), while the part, with all
+    its members' CSPs, keeps its track.
+
+    Then the fit is refined from frame t-1 (``seen_in``: the part's CSPs where it put them there,
+    with frame t-1's colours), from that fit and from the prediction, and the pose of least
+    ``continuity_score`` under that objective kept. Why: a one-way fit from frame 0 alone drifts
+    where the limb has turned far from its frame-0 pose (the right shoulder exercise, frame 13: 16 cm
+    off from the true motion itself, with all the arm's CSPs), because its shading and which of its
+    CSPs a camera sees have changed; one frame apart they have not, and the frame-0 fit as a start
+    keeps the chain from drifting."""
     poses = np.tile(np.eye(4), (part_csps.n, len(frames), 1, 1))
     for t in range(1, len(frames)):
-        cost = np.stack([group_costs(part_csps, frames[0], frames[t], s[:, t], options) for s in starts])
-        given = starts[np.argmin(cost, axis=0), np.arange(part_csps.n), t]
-        tries = np.stack([given, predicted(poses, t)]) if t >= 2 else given[None]
-        poses[:, t] = fit_best(part_csps, frames[0], frames[t], tries, options).motions
+        guess, r = predicted(poses, t), (radius if t >= 2 else np.inf)
+        score = np.stack(
+            [
+                continuity_score(
+                    part_csps, group_costs(part_csps, frames[0], frames[t], s[:, t], options), s[:, t], guess, r
+                )
+                for s in starts
+            ]
+        )
+        given = starts[np.argmin(score, axis=0), np.arange(part_csps.n), t]
+        tries = np.stack([given, guess]) if t >= 2 else given[None]
+        direct = fit_best(part_csps, frames[0], frames[t], tries, options, guess, r).motions
+        if t < 2:
+            poses[:, t] = direct
+            continue
+        back = np.linalg.inv(poses[:, t - 1])
+        seen = seen_in(part_csps, frames[0], frames[t - 1], poses[:, t - 1], options)
+        step = fit_best(seen, frames[t - 1], frames[t], np.stack([direct, guess]) @ back, options, guess @ back, r)
+        poses[:, t] = step.motions @ poses[:, t - 1]
     return poses
 
 
@@ -151,10 +191,20 @@ def reference_errors(csps: CSPSet, frames: list[FrameImages], poses: np.ndarray,
 
 
 def distinct(part_csps: CSPGroups, frames: list[FrameImages], poses: np.ndarray, options: ClusterOptions) -> bool:
-    """Whether every part moves differently from the others: its CSPs' median error under every
-    other part's motion is more than ``distinct_ratio`` times that under its own (so clusters that
-    split one rigid body, nothing moving, are not parts)."""
+    """Whether every part moves differently from the others: its motion moves its CSPs more than
+    ``outlier_distance`` from where every other part's motion puts them (``trajectory_distances``,
+    averaged over the frames), and its CSPs' median error under every other part's motion is more
+    than ``distinct_ratio`` times that under its own. So clusters that split one rigid body (nothing
+    moving) are not parts: their motions agree, whatever CSPs each part won.
+
+    ``part_csps`` are the CSPs each part won after the grow rounds (its cluster's before them): the
+    cluster of a limb can be one group of 24-60 CSPs, partly on the body beside it (the right elbow
+    exercise: 317 under the forearm's motion against 187 under the body's, where the forearm's 80
+    CSPs are explained far better by their own)."""
     P = part_csps.n
+    count, mean, second = point_moments(part_csps.csps.positions, part_csps.group, P)
+    apart = trajectory_distances(poses, count, mean, second, np.inf)
+    np.fill_diagonal(apart, np.inf)
     E = np.empty((P, P))
     for k in range(P):  # a few parts
         rows = np.flatnonzero(part_csps.group == k)
@@ -163,7 +213,9 @@ def distinct(part_csps: CSPGroups, frames: list[FrameImages], poses: np.ndarray,
         )
     own = np.diag(E).copy()
     np.fill_diagonal(E, np.inf)
-    return bool((E.min(axis=1) > options.distinct_ratio * own).all())
+    return bool(
+        (apart.min(axis=1) > options.outlier_distance).all() and (E.min(axis=1) > options.distinct_ratio * own).all()
+    )
 
 
 def noise_floor(errors: list[np.ndarray]) -> float:
@@ -229,7 +281,12 @@ def motion_clustering(
     P = options.parts
     groups = reference_groups(csps[0], pieces, options, rng)
     tracks = track_groups(
-        groups, frames, options.align, None if progress is None else lambda d, n: progress("tracks", d, n)
+        groups,
+        frames,
+        options.align,
+        options.continuity,
+        options.neighbours,
+        None if progress is None else lambda d, n: progress("tracks", d, n),
     )
     medoids, assign, D = cluster_tracks(groups, tracks, options)
     members = [np.flatnonzero(assign == k) for k in range(P)]
@@ -238,15 +295,17 @@ def motion_clustering(
     # the whole cluster best (a member that lost its track in that frame explains only itself).
     near = [m[np.argsort(D[medoids[k], m], kind="stable")][: options.starts] for k, m in enumerate(members)]
     starts = np.stack([tracks[np.resize(m, options.starts)] for m in near], axis=1)  # (K, P, F, 4, 4)
-    poses = fit_parts(unions, frames, starts, options.align)
-    is_distinct = distinct(unions, frames, poses, options)
+    poses = fit_parts(unions, frames, starts, options.align, options.continuity)
+    grown = unions
     for _ in range(options.grow):
         errors = reference_errors(csps[0], frames, poses, options.align.error_options)
         won = classify(errors + noise_floor([errors]), tau, rule)
         rows = [np.flatnonzero(won == k) for k in range(P)]
         if min(len(r) for r in rows) < options.min_group_csps:
             break
-        poses = fit_parts(part_groups(csps[0], rows, options.part_points), frames, poses[None], options.align)
+        grown = part_groups(csps[0], rows, options.part_points)
+        poses = fit_parts(grown, frames, poses[None], options.align, options.continuity)
+    is_distinct = distinct(grown, frames, poses, options)
     labels = label_by_motions(csps, frames, poses, rule, tau)
     order = largest_first(labels, P)
     rank = np.empty(P, np.int16)
@@ -276,6 +335,10 @@ class MotionClusteringParams(Params):
         description="a cluster is a part of its own where the others' motions explain its CSPs this much worse",
     )
     grow: int = Field(1, ge=0, description="rounds of refitting each part to the frame-0 CSPs it won")
+    continuity: float = Field(
+        0.3, gt=0, description="metres: a fit this far from its predicted motion counts its cost twice"
+    )
+    neighbours: int = Field(3, ge=0, description="nearest groups whose motions each group tries in every frame")
     levels: int = Field(2, ge=1, le=4, description="image pyramid levels of each motion fit")
     rule: Literal["margin", "ratio"] = Field("ratio", description="Eq. 7 rule labelling the CSPs")
     tau: float = Field(0.5, gt=0, description="Eq. 7 margin (error units) or ratio (0..1)")
@@ -324,6 +387,8 @@ class MotionClustering(Stage):
             outlier_distance=p.outlier_distance,
             distinct_ratio=p.distinct_ratio,
             grow=p.grow,
+            continuity=p.continuity,
+            neighbours=p.neighbours,
             align=replace(ClusterOptions.align, levels=p.levels),
         )
         where = describe_capture(sequence)

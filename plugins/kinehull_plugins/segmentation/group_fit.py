@@ -32,6 +32,7 @@ from kinehull_plugins.aligner.csp_set import CSPSet
 from kinehull_plugins.aligner.error_model import FrameError, color_weights
 from kinehull_plugins.aligner.frames import FrameImages
 from kinehull_plugins.aligner.lm import robustify
+from kinehull_plugins.aligner.sampling import bilinear
 
 #: (i, j) of the 21 entries of a symmetric 6x6 matrix on and above the diagonal.
 _UPPER = np.triu_indices(6)
@@ -61,6 +62,16 @@ class CSPGroups:
         """(M, 3) every member moved by its group's motion (motions (S, 4, 4))."""
         M = motions[self.group]
         return np.einsum("mij,mj->mi", M[:, :3, :3], self.csps.positions) + M[:, :3, 3]
+
+    def take(self, which: np.ndarray) -> CSPGroups:
+        """The groups ``which`` (k,), renumbered 0..k-1 in that order."""
+        return CSPGroups.of(self.csps, [np.flatnonzero(self.group == g) for g in which])
+
+    def shift(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """(S,) RMS over each group's members of how far motion a moves them from motion b (both
+        (S, 4, 4)), metres."""
+        moved = ((self.moved(a) - self.moved(b)) ** 2).sum(1)
+        return np.sqrt(np.bincount(self.group, moved, self.n) / np.maximum(self.sizes(), 1))
 
 
 def group_weights(
@@ -208,10 +219,7 @@ class _Solve:
             lam = np.where(take, lam * np.maximum(1 / 3, 1 - (2 * ratio - 1) ** 3), np.where(moving, lam * nu, lam))
             nu = np.where(take, 2.0, np.where(moving, nu * 2, nu))
             moving &= lam <= 1e10
-        gr = self.groups.group
-        moved = ((self.groups.moved(motions) - self.groups.moved(start)) ** 2).sum(1)
-        shift = np.sqrt(np.bincount(gr, moved, self.groups.n) / np.maximum(self.groups.sizes(), 1))
-        return motions, cost, shift, n_evals
+        return motions, cost, self.groups.shift(motions, start), n_evals
 
 
 def fit_groups(
@@ -248,17 +256,108 @@ def repeated(groups: CSPGroups, k: int) -> CSPGroups:
     return CSPGroups(groups.csps.subset(index), np.tile(groups.group, k) + offsets, k * groups.n)
 
 
+def continuity_score(
+    groups: CSPGroups, cost: np.ndarray, motions: np.ndarray, near: np.ndarray | None, radius: float
+) -> np.ndarray:
+    """(S,) ``cost`` (S,) of the groups under ``motions`` (S, 4, 4), times ``1 + (d / radius)^2``
+    where ``d`` is how far (metres RMS over the members) the motion moves them from ``near``
+    (S', 4, 4), tiled over the S groups (``repeated``), ``None``: the cost alone."""
+    if near is None or not np.isfinite(radius):
+        return cost
+    d = groups.shift(motions, np.tile(near, (groups.n // len(near), 1, 1)))
+    return cost * (1 + (d / radius) ** 2)
+
+
 def fit_best(
-    groups: CSPGroups, source: FrameImages, target: FrameImages, starts: np.ndarray, options: AlignOptions
+    groups: CSPGroups,
+    source: FrameImages,
+    target: FrameImages,
+    starts: np.ndarray,
+    options: AlignOptions,
+    near: np.ndarray | None = None,
+    radius: float = np.inf,
 ) -> GroupFit:
     """``fit_groups`` from each of K starts (K, S, 4, 4) in one batch; per group the fit of least
     cost (``group_costs`` at the fitted motions, so the K fits are scored with their own colour
     weights alike). Why several starts: a small group's one-way error has local minima a few cm
-    apart (the forearm's groups: 3 of 10 fits from 4 cm off stopped at 2-3x the true motion's cost)."""
+    apart (the forearm's groups: 3 of 10 fits from 4 cm off stopped at 2-3x the true motion's cost).
+
+    With ``near`` (S, 4, 4), the predicted motion of each group, the cost of a fit that moves the
+    group's members ``d`` metres RMS away from the prediction counts ``1 + (d / radius)^2`` times.
+    Why: a one-way fit from frame 0 into a frame where the limb lies in front of the body has a
+    wrong minimum of *lower* cost than the true motion (the 20-frame elbow, frames 12 and 16: the
+    forearm turned end over end, 32-36 cm off, at 0.6-0.7x the true cost with all the forearm's
+    CSPs), because the silhouettes no longer hold it. The true motion stays near the prediction
+    (6-19 cm off at most in the 8 exercises), that minimum does not.
+    """
     K, S = len(starts), groups.n
     many = repeated(groups, K)
     fit = fit_groups(many, source, target, starts.reshape(K * S, 4, 4), options)
-    cost = group_costs(many, source, target, fit.motions, options).reshape(K, S)
-    best = np.argmin(cost, axis=0)
+    cost = group_costs(many, source, target, fit.motions, options)
+    score = continuity_score(many, cost, fit.motions, near, radius).reshape(K, S)
+    cost = cost.reshape(K, S)
+    best = np.argmin(score, axis=0)
     pick = best * S + np.arange(S)
     return GroupFit(fit.motions[pick], cost[best, np.arange(S)], fit.n_evals)
+
+
+def adopt_neighbours(
+    groups: CSPGroups,
+    source: FrameImages,
+    target: FrameImages,
+    fit: GroupFit,
+    neighbours: np.ndarray,
+    options: AlignOptions,
+    near: np.ndarray | None = None,
+    radius: float = np.inf,
+) -> np.ndarray:
+    """(S, 4, 4) each group's motion after trying its ``neighbours``' (S, k) fitted motions (``fit``):
+    a group whose score (``continuity_score``) under a neighbour's motion is lower than under its own
+    fit is refitted from that motion, and keeps the refit where it scores lower still.
+
+    Why: a small group's fit from a start 10-28 cm off often stops 4-14 cm from the truth while a
+    neighbour on the same limb lands within 1 cm (the right shoulder exercise, frame 1: the arm moves
+    19 cm), so a good track spreads to the groups beside it, as the clusters need.
+    """
+    S, k = neighbours.shape
+    own = continuity_score(groups, fit.cost, fit.motions, near, radius)
+    if k == 0:
+        return fit.motions
+    cand = fit.motions[neighbours.T]  # (k, S, 4, 4)
+    many = repeated(groups, k)
+    flat = cand.reshape(k * S, 4, 4)
+    score = continuity_score(many, group_costs(many, source, target, flat, options), flat, near, radius).reshape(k, S)
+    best = np.argmin(score, axis=0)
+    better = np.flatnonzero(score[best, np.arange(S)] < own)
+    out = fit.motions.copy()
+    if not len(better):
+        return out
+    sub = groups.take(better)
+    refit = fit_groups(sub, source, target, cand[best[better], better], options).motions
+    sub_near = None if near is None else near[better]
+    refit_score = continuity_score(sub, group_costs(sub, source, target, refit, options), refit, sub_near, radius)
+    keep = refit_score < own[better]
+    out[better[keep]] = refit[keep]
+    return out
+
+
+def seen_in(
+    groups: CSPGroups, source: FrameImages, frame: FrameImages, motions: np.ndarray, options: AlignOptions
+) -> CSPGroups:
+    """The groups' CSPs (of ``source``) moved by their motions (S, 4, 4) into ``frame``, with the
+    colours ``frame``'s images show there: per CSP the mean over the cameras of ``frame`` that see
+    it (``group_weights`` over a half, the weights' mean); a CSP no camera sees keeps its colour and
+    only its silhouette term. What a fit from ``frame`` into the next frame starts from: the limb as it
+    looks one frame earlier, not as it looked in ``source`` before it turned (see ``fit_parts``)."""
+    w = group_weights(groups, source, frame, motions, options.tau, options.visibility)
+    seen = w > 0.5
+    Y = groups.moved(motions)
+    N, C = seen.shape
+    cam, uv = np.nonzero(seen)[1], frame.rig.project(Y).uv.reshape(N, C, 2)[seen]
+    sampled = bilinear(frame.images, cam, uv, derivative=False).values
+    weight = w[seen]
+    total = np.bincount(np.nonzero(seen)[0], weight, N)
+    mean = np.stack([np.bincount(np.nonzero(seen)[0], weight * sampled[:, k], N) for k in range(3)], axis=1)
+    has = total > 0
+    colors = np.where(has[:, None], mean / np.where(has, total, 1.0)[:, None], groups.csps.colors)
+    return CSPGroups(CSPSet(Y, colors, seen), groups.group, groups.n)
