@@ -65,7 +65,8 @@ def child(name: str, frames: int, width: int, path: str) -> dict:
 
     clip, start, sfps = next(c for c in CLIPS if c[0].removesuffix(".bvh") == name)
     cap = StudioCapture(dataclasses.replace(capture(clip, start, sfps, 1, width)[0].spec, frames=frames))
-    data = np.load(path)
+    with np.load(path) as data:  # read once: an .npz member is read from the file at each access
+        images, masks = data["images"], data["masks"]
     model = studio_model(cap.subject, 400, light=cap.spec.light)
     prep = [0.0]
 
@@ -77,7 +78,7 @@ def child(name: str, frames: int, width: int, path: str) -> dict:
             if k >= frames:
                 raise IndexError(k)
             t0 = time.process_time()
-            out = FrameImages(tuple(cap.cameras), data["images"][k], data["masks"][k], cap.frame_names[k])
+            out = FrameImages(tuple(cap.cameras), images[k], masks[k], cap.frame_names[k])
             prep[0] += time.process_time() - t0
             return out
 
@@ -98,8 +99,9 @@ def child(name: str, frames: int, width: int, path: str) -> dict:
     }
 
 
-def run(base: str, clips: list[str], frames: int, width: int, repeats: int) -> list[dict]:
-    """One row per clip, tree and repeat (see the module doc)."""
+def run(base: str, clips: list[str], frames: int, width: int, repeats: int, tree_dir: Path = ROOT) -> list[dict]:
+    """One row per clip, tree and repeat (see the module doc); tree_dir: "this tree" (a folder
+    with framework/, plugins/, benchmarks/: a copy lets the working tree change meanwhile)."""
     env = {**os.environ, "NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
     out = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -112,7 +114,7 @@ def run(base: str, clips: list[str], frames: int, width: int, repeats: int) -> l
         # each child imports its own tree's bench_tracker (the capture, the accuracy columns)
         paths = {
             "base": os.pathsep.join(str(tree / d) for d in ("plugins", "framework", "benchmarks")),
-            "this tree": os.pathsep.join(str(ROOT / d) for d in ("plugins", "framework", "benchmarks")),
+            "this tree": os.pathsep.join(str(tree_dir / d) for d in ("plugins", "framework", "benchmarks")),
         }
         for name in clips:
             npz = Path(tmp) / f"{name}.npz"
@@ -189,11 +191,12 @@ if __name__ == "__main__":
     ap.add_argument("--width", type=int, default=320)
     ap.add_argument("--repeats", type=int, default=1)
     ap.add_argument("--quick", action="store_true", help="10 frames of cmu_131_01")
+    ap.add_argument("--tree", type=Path, default=ROOT, help="this tree's folder (default: the checkout)")
     args = ap.parse_args()
     if args.quick:
         args.clips, args.frames = ["cmu_131_01"], 10
     t0 = time.perf_counter()
-    table = run(args.base, args.clips, args.frames, args.width, args.repeats)
+    table = run(args.base, args.clips, args.frames, args.width, args.repeats, args.tree)
     print("\n| " + " | ".join(table[0]) + " |")
     print("|" + "---|" * len(table[0]))
     for row in table:

@@ -183,6 +183,19 @@ def test_coarse_level_skipped_only_when_the_start_fits(scene):
     assert c.n_evals > b.n_evals and joint_error_mm(model.tree, c.pose, true).max() < 8
 
 
+def test_reweighting_stops_once_the_weights_hold(scene):
+    """reweight_tol: a level's second solve is skipped when the colour weights barely moved; the
+    fit lands where solving again would (within 1 mm at every joint), in fewer evaluations."""
+    cap, frames, model = scene
+    true, groups = cap.poses[3], limbs(model.tree)
+    start = true + np.r_[np.zeros(6), np.random.default_rng(2).normal(0, 0.08, 16)]
+    always = fit_frame(model, frames[3], start, groups, SolveOptions(reweight_tol=0.0))
+    held = fit_frame(model, frames[3], start, groups, SolveOptions(reweight_tol=0.05))
+    assert held.n_evals < always.n_evals
+    assert joint_error_mm(model.tree, held.pose, always.pose).max() < 1.0
+    assert joint_error_mm(model.tree, held.pose, true).max() < 8
+
+
 def test_groups_are_the_papers_hierarchy(scene):
     _, _, model = scene
     g = limbs(model.tree)

@@ -98,6 +98,7 @@ class PoseProblem:
             sel = np.flatnonzero(wt > 0)
         else:
             wt, sel = np.zeros(len(self.points) * C), np.zeros(0, np.intp)
+        self.weights = wt  # (N * C,) every pair's colour weight, 0 without a colour term
         self.sel_index = np.full(len(wt), -1, dtype=np.intp)  # pair -> its colour pair, for pose_rows
         self.sel_index[sel] = np.arange(len(sel))
         self.sel_weight, self.sel_color = wt[sel], model.rgb[self.points][sel // C]

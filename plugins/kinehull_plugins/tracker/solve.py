@@ -28,14 +28,18 @@ class SolveOptions:
     the DOF less than ``step_tol`` (radians / metres, norm). skip_coarse_px: a group whose starting
     pose already puts its points within this mean distance (pixels of the finest level, over its
     (point, camera) pairs) of the silhouettes is fitted at the finest level only (0: never skip;
-    the coarse levels widen the basin for a prediction that missed, they refine nothing). lm: the
-    LM's settings."""
+    the coarse levels widen the basin for a prediction that missed, they refine nothing).
+    reweight_tol: a level's next solve is skipped when the colour weights at the pose reached
+    differ from those the last solve held by less than this share (sum of |change| over sum of
+    weights; 0: always solve again): under near-equal weights it ends where the last one did.
+    lm: the LM's settings."""
 
     fit: FitOptions = field(default_factory=FitOptions)
     levels: int = 2
     reweights: int = 2
     step_tol: float = 1e-3
     skip_coarse_px: float = 0.1
+    reweight_tol: float = 0.05
     lm: LMSettings = field(default_factory=lambda: TRACK_LM)
 
 
@@ -89,8 +93,12 @@ def _refine(
 ) -> np.ndarray:
     """One pyramid level of a group's fit: up to ``reweights`` solves (the first on ``first`` if
     given, a problem already built at ``pose``); counts the evaluations in ``out``."""
+    held = None
     for k in range(max(1, options.reweights)):
         prob = first if k == 0 and first is not None else PoseProblem(model, frame, pose, group.dofs, pts, options.fit)
+        if held is not None and _weight_change(held, prob) < options.reweight_tol:
+            break
+        held = prob
         res = levenberg_marquardt_normal(prob.normal, prob.x0, options.lm)
         out.n_evals += res.n_evals
         step = float(np.linalg.norm(res.x - prob.x0))
@@ -98,6 +106,12 @@ def _refine(
         if step < options.step_tol * 2**level:
             break
     return pose
+
+
+def _weight_change(a: PoseProblem, b: PoseProblem) -> float:
+    """How much the colour weights of two problems over the same points differ: sum |w_a - w_b|
+    over sum w_a."""
+    return float(np.abs(a.weights - b.weights).sum() / max(a.weights.sum(), 1e-12))
 
 
 def group_errors(
