@@ -5,8 +5,8 @@
     .venv/bin/python benchmarks/bench_tracker_revisions.py --quick
 
 ``--base``'s ``framework/`` and ``plugins/`` are exported (``git archive``) to a temporary folder
-and put first on the ``PYTHONPATH`` of a child process; this tree runs in another child. The
-children alternate clip by clip (``--repeats`` rounds), so both see the same machine load. Each
+and put first on the ``PYTHONPATH`` of a child process; this tree runs in another child at the
+same time, clip by clip (``--repeats`` rounds), so both see the same machine load. Each
 child tracks ``bench_tracker``'s capture of the clip (rendered once, by the parent, and shared as
 an ``.npz``) with the default options of its own tree, recovery included, from the true first
 pose, and reports **CPU** seconds per frame (``time.process_time``, one thread: numba and BLAS
@@ -96,6 +96,7 @@ def child(name: str, frames: int, width: int, path: str) -> dict:
         "prep s/frame": prep[0] / frames,
         "fit s/frame": total - prep[0] / frames,
         "s/frame": total,
+        "ms/eval": 1000 * (total - prep[0] / frames) / max(float(res.n_evals.mean()), 1.0),
     }
 
 
@@ -121,24 +122,36 @@ def run(base: str, clips: list[str], frames: int, width: int, repeats: int, tree
             render(name, frames, width, npz)
         for _ in range(repeats):
             for name in clips:
-                for label, path in paths.items():
-                    cmd = [
-                        sys.executable,
-                        __file__,
-                        "--child",
-                        name,
-                        str(frames),
-                        str(width),
-                        str(Path(tmp) / f"{name}.npz"),
-                    ]
-                    child_env = {**env, "PYTHONPATH": path}
-                    done = subprocess.run(cmd, env=child_env, capture_output=True, text=True, cwd=ROOT)
-                    if done.returncode:
-                        raise RuntimeError(f"{label} on {name} failed:\n{done.stderr}")
+                # Both trees at once, each in its own process: they share whatever load the
+                # machine has while they run (one after the other, the load changed between them).
+                cmd = [
+                    sys.executable,
+                    __file__,
+                    "--child",
+                    name,
+                    str(frames),
+                    str(width),
+                    str(Path(tmp) / f"{name}.npz"),
+                ]
+                procs = {
+                    label: subprocess.Popen(
+                        cmd,
+                        env={**env, "PYTHONPATH": path},
+                        stdout=subprocess.PIPE,
+                        stderr=subprocess.PIPE,
+                        text=True,
+                        cwd=ROOT,
+                    )  # fmt: skip
+                    for label, path in paths.items()
+                }
+                for label, proc in procs.items():
+                    stdout, stderr = proc.communicate()
+                    if proc.returncode:
+                        raise RuntimeError(f"{label} on {name} failed:\n{stderr}")
                     row = {
                         "clip": name,
                         "tree": base if label == "base" else label,
-                        **json.loads(done.stdout.splitlines()[-1]),
+                        **json.loads(stdout.splitlines()[-1]),
                     }
                     out.append(row)
                     print(_line(row), flush=True)

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -67,15 +67,14 @@ def fit_frame(
     out = FrameFit(pose)
     for group in groups:
         pts = part_points(model, group.parts)
-        first = None
+        fits = False
         if options.levels > 1 and options.skip_coarse_px > 0:
-            first = PoseProblem(model, frame, pose, group.dofs, pts, options.fit)
+            # The test needs the silhouette rows only: no colour weights, no colour rows.
+            check = PoseProblem(model, frame, pose, group.dofs, pts, replace(options.fit, use_color=False))
             out.n_evals += 1
-            if first.outside_px(first.x0) > options.skip_coarse_px:
-                first = None
-        levels = [0] if first is not None else reversed(range(options.levels))
-        for level in levels:
-            pose = _refine(model, frame.pyramid(level + 1)[level], pose, group, pts, level, options, out, first)
+            fits = check.outside_px(check.x0) <= options.skip_coarse_px
+        for level in [0] if fits else reversed(range(options.levels)):
+            pose = _refine(model, frame.pyramid(level + 1)[level], pose, group, pts, level, options, out)
     out.pose = pose
     return out
 
@@ -89,13 +88,12 @@ def _refine(
     level: int,
     options: SolveOptions,
     out: FrameFit,
-    first: PoseProblem | None = None,
 ) -> np.ndarray:
-    """One pyramid level of a group's fit: up to ``reweights`` solves (the first on ``first`` if
-    given, a problem already built at ``pose``); counts the evaluations in ``out``."""
+    """One pyramid level of a group's fit: up to ``reweights`` solves; counts the evaluations in
+    ``out``."""
     held = None
-    for k in range(max(1, options.reweights)):
-        prob = first if k == 0 and first is not None else PoseProblem(model, frame, pose, group.dofs, pts, options.fit)
+    for _ in range(max(1, options.reweights)):
+        prob = PoseProblem(model, frame, pose, group.dofs, pts, options.fit)
         if held is not None and _weight_change(held, prob) < options.reweight_tol:
             break
         held = prob
