@@ -5,8 +5,8 @@
     .venv/bin/python benchmarks/bench_tracker_revisions.py --quick
 
 ``--base``'s ``framework/`` and ``plugins/`` are exported (``git archive``) to a temporary folder
-and put first on the ``PYTHONPATH`` of a child process; this tree runs in another child. The
-children alternate clip by clip (``--repeats`` rounds), so both see the same machine load. Each
+and put first on the ``PYTHONPATH`` of a child process; this tree runs in another child at the
+same time, clip by clip (``--repeats`` rounds), so both see the same machine load. Each
 child tracks ``bench_tracker``'s capture of the clip (rendered once, by the parent, and shared as
 an ``.npz``) with the default options of its own tree, recovery included, from the true first
 pose, and reports **CPU** seconds per frame (``time.process_time``, one thread: numba and BLAS
@@ -65,7 +65,8 @@ def child(name: str, frames: int, width: int, path: str) -> dict:
 
     clip, start, sfps = next(c for c in CLIPS if c[0].removesuffix(".bvh") == name)
     cap = StudioCapture(dataclasses.replace(capture(clip, start, sfps, 1, width)[0].spec, frames=frames))
-    data = np.load(path)
+    with np.load(path) as data:  # read once: an .npz member is read from the file at each access
+        images, masks = data["images"], data["masks"]
     model = studio_model(cap.subject, 400, light=cap.spec.light)
     prep = [0.0]
 
@@ -77,7 +78,7 @@ def child(name: str, frames: int, width: int, path: str) -> dict:
             if k >= frames:
                 raise IndexError(k)
             t0 = time.process_time()
-            out = FrameImages(tuple(cap.cameras), data["images"][k], data["masks"][k], cap.frame_names[k])
+            out = FrameImages(tuple(cap.cameras), images[k], masks[k], cap.frame_names[k])
             prep[0] += time.process_time() - t0
             return out
 
@@ -95,11 +96,13 @@ def child(name: str, frames: int, width: int, path: str) -> dict:
         "prep s/frame": prep[0] / frames,
         "fit s/frame": total - prep[0] / frames,
         "s/frame": total,
+        "ms/eval": 1000 * (total - prep[0] / frames) / max(float(res.n_evals.mean()), 1.0),
     }
 
 
-def run(base: str, clips: list[str], frames: int, width: int, repeats: int) -> list[dict]:
-    """One row per clip, tree and repeat (see the module doc)."""
+def run(base: str, clips: list[str], frames: int, width: int, repeats: int, tree_dir: Path = ROOT) -> list[dict]:
+    """One row per clip, tree and repeat (see the module doc); tree_dir: "this tree" (a folder
+    with framework/, plugins/, benchmarks/: a copy lets the working tree change meanwhile)."""
     env = {**os.environ, "NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
     out = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -112,31 +115,43 @@ def run(base: str, clips: list[str], frames: int, width: int, repeats: int) -> l
         # each child imports its own tree's bench_tracker (the capture, the accuracy columns)
         paths = {
             "base": os.pathsep.join(str(tree / d) for d in ("plugins", "framework", "benchmarks")),
-            "this tree": os.pathsep.join(str(ROOT / d) for d in ("plugins", "framework", "benchmarks")),
+            "this tree": os.pathsep.join(str(tree_dir / d) for d in ("plugins", "framework", "benchmarks")),
         }
         for name in clips:
             npz = Path(tmp) / f"{name}.npz"
             render(name, frames, width, npz)
         for _ in range(repeats):
             for name in clips:
-                for label, path in paths.items():
-                    cmd = [
-                        sys.executable,
-                        __file__,
-                        "--child",
-                        name,
-                        str(frames),
-                        str(width),
-                        str(Path(tmp) / f"{name}.npz"),
-                    ]
-                    child_env = {**env, "PYTHONPATH": path}
-                    done = subprocess.run(cmd, env=child_env, capture_output=True, text=True, cwd=ROOT)
-                    if done.returncode:
-                        raise RuntimeError(f"{label} on {name} failed:\n{done.stderr}")
+                # Both trees at once, each in its own process: they share whatever load the
+                # machine has while they run (one after the other, the load changed between them).
+                cmd = [
+                    sys.executable,
+                    __file__,
+                    "--child",
+                    name,
+                    str(frames),
+                    str(width),
+                    str(Path(tmp) / f"{name}.npz"),
+                ]
+                procs = {
+                    label: subprocess.Popen(
+                        cmd,
+                        env={**env, "PYTHONPATH": path},
+                        stdout=subprocess.PIPE,
+                        stderr=subprocess.PIPE,
+                        text=True,
+                        cwd=ROOT,
+                    )  # fmt: skip
+                    for label, path in paths.items()
+                }
+                for label, proc in procs.items():
+                    stdout, stderr = proc.communicate()
+                    if proc.returncode:
+                        raise RuntimeError(f"{label} on {name} failed:\n{stderr}")
                     row = {
                         "clip": name,
                         "tree": base if label == "base" else label,
-                        **json.loads(done.stdout.splitlines()[-1]),
+                        **json.loads(stdout.splitlines()[-1]),
                     }
                     out.append(row)
                     print(_line(row), flush=True)
@@ -189,11 +204,12 @@ if __name__ == "__main__":
     ap.add_argument("--width", type=int, default=320)
     ap.add_argument("--repeats", type=int, default=1)
     ap.add_argument("--quick", action="store_true", help="10 frames of cmu_131_01")
+    ap.add_argument("--tree", type=Path, default=ROOT, help="this tree's folder (default: the checkout)")
     args = ap.parse_args()
     if args.quick:
         args.clips, args.frames = ["cmu_131_01"], 10
     t0 = time.perf_counter()
-    table = run(args.base, args.clips, args.frames, args.width, args.repeats)
+    table = run(args.base, args.clips, args.frames, args.width, args.repeats, args.tree)
     print("\n| " + " | ".join(table[0]) + " |")
     print("|" + "---|" * len(table[0]))
     for row in table:
