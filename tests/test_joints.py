@@ -371,6 +371,45 @@ def test_the_hinge_point_comes_from_the_moving_parts_surface_points(tmp_path):
         SvdJoint(JointParams()).run(context(tmp_path), motions=motions, points=short)
 
 
+def test_labelled_points_go_back_to_the_reference_frame():
+    from kinehull_plugins.joints.anchor import labelled_points
+
+    rng = np.random.default_rng(3)
+    X = rng.normal(size=(6, 3))
+    M = np.stack(two_parts(np.array([0.1, 0.2, 0.3]), rng.normal(size=(4, 3))))  # (2, 4, 4, 4)
+    frames = [X @ M[1, t, :3, :3].T + M[1, t, :3, 3] for t in range(4)]
+    labels = [np.array([1, 1, 0, 1, -1, 1])] * 4
+    back = labelled_points(frames, labels, M, 1)
+    np.testing.assert_allclose(back, np.tile(X[[0, 1, 3, 5]], (4, 1)), atol=1e-12)
+    assert labelled_points(frames, labels, M, 0).shape == (4, 3)
+
+
+def test_a_segmentation_gives_the_hinge_point_from_every_frame(tmp_path):
+    """With the parts' labels of every frame's points, the anchor is the child's centroid over all
+    frames (in the reference frame), not only over the reference CSPs that part_labels decides."""
+    from kinehull.artifacts import Segmentation
+
+    motions, points, centre = studio_points("left_elbow")
+    child = PART_NAMES.index("left_lower_arm")
+    # studio_points samples up to 400 points of each of the 9 parts in part order
+    subject = StudioCapture(StudioSpec(motion="exercise:left_elbow", frames=20)).subject
+    labels = [
+        np.concatenate(
+            [np.full(len(subject.sample_surface(q, 400, seed=16 * t + q)[0]), int(q == child)) for q in range(9)]
+        )
+        for t in range(len(points))
+    ]
+    seg = Segmentation.for_points(points, labels, ("parent", "child"))
+    out = SvdJoint(JointParams()).run(context(tmp_path), motions=motions, points=points, segmentation=seg)
+    elbow = out["joints"]["joint"]
+    # 0.03 mm from the true centre; from the reference CSPs alone (part_labels) 8.8 mm
+    assert elbow.anchor == "csp-centroids" and np.linalg.norm(elbow.centre - centre) * 1000 < 1.0, elbow.centre
+    ctx = context(tmp_path)
+    none = Segmentation.for_points(points, [np.zeros_like(a) for a in labels], ("parent", "child"))
+    fell_back = SvdJoint(JointParams()).run(ctx, motions=motions, points=points, segmentation=none)
+    assert "labels no CSP" in ctx.warnings[0] and fell_back["joints"]["joint"].anchor == "csp-centroids"
+
+
 def test_a_joints_node_wires_into_a_pipeline(registry):
     raw = {
         "nodes": {

@@ -166,6 +166,12 @@ def test_the_rules_raise_accuracy_on_the_shoulder_exercise(registry, tmp_path):
     flipped = Segmentation.for_points(points, [np.zeros_like(a) for a in seg.labels], seg.part_names)
     ch = stage.run(context(tmp_path), points=points, sequence=sequence, motions=motions, segmentation=flipped)
     assert ch["changes"].scalars["labels_changed"] == sum(int((a != 0).sum()) for a in seg.labels)
+    # SCR over a window (joint.toml's 3 a side, 4 of 6): fewer N, accuracy held
+    wide = ScrTcr(ScrTcrParams(spatial_window=3, spatial_agree=4)).run(
+        context(tmp_path), points=points, sequence=sequence, motions=motions
+    )["segmentation"]
+    w = scores(MOTION, points, wide)
+    assert w["right"] >= 0.99 and w["neither"] < s["both"]["neither"] - 0.02 and w["recall"] > s["both"]["recall"], w
 
 
 def measure() -> None:

@@ -43,6 +43,22 @@ def part_labels(
     return labels
 
 
+def labelled_points(
+    frames: Sequence[np.ndarray], labels: Sequence[np.ndarray], motions: np.ndarray, part: int
+) -> np.ndarray:
+    """(K, 3) every frame's points labelled ``part``, carried back to the reference frame by that
+    part's motion.
+
+    frames: F arrays (N_t, 3); labels: F arrays (N_t,) of part indices (a segmentation's);
+    motions: (P, F, 4, 4) ``X_t = M_t X_ref``, row ``part`` used.
+    """
+    out = []
+    for t, (X, lab) in enumerate(zip(frames, labels)):
+        R, tr = motions[part, t, :3, :3], motions[part, t, :3, 3]
+        out.append((X[lab == part] - tr) @ R)  # R^T (X - t), row-wise
+    return np.concatenate(out) if out else np.zeros((0, 3))
+
+
 def csp_anchor(reference: np.ndarray, labels: np.ndarray, how: str = "midpoint") -> np.ndarray | None:
     """reference (N, 3), labels (N,) from :func:`part_labels` -> (3,) anchor, or None when a part
     it needs has no points. how: one of ``ANCHOR_FROM``."""

@@ -7,9 +7,9 @@ from typing import Literal
 import numpy as np
 from pydantic import Field
 
-from kinehull.artifacts import Joint, Joints, RigidMotions, SurfacePoints
+from kinehull.artifacts import Joint, Joints, RigidMotions, Segmentation, SurfacePoints
 from kinehull.stage import Context, Params, Port, Stage, StageError
-from kinehull_plugins.joints.anchor import csp_anchor, part_labels
+from kinehull_plugins.joints.anchor import csp_anchor, labelled_points, part_labels
 from kinehull_plugins.joints.solve import (
     DEFAULT_MIN_ROTATION_DEG,
     DEFAULT_RANK_TOL,
@@ -58,6 +58,9 @@ class SvdJoint(Stage):
     inputs = {
         "motions": Port(RigidMotions, "rigid motions of at least the two parts"),
         "points": Port(SurfacePoints, "CSPs: where along a hinge's axis the joint is", optional=True),
+        "segmentation": Port(
+            Segmentation, "the parts' labels of the points: every frame's CSPs give the anchor", optional=True
+        ),
     }
     outputs = {"joints": Port(Joints, "the joint between the parent and the child part")}
 
@@ -68,7 +71,13 @@ class SvdJoint(Stage):
             M_A, M_B, rank_tol=p.rank_tol, anchor=anchor, min_frames=p.min_frames, min_rotation_deg=p.min_rotation_deg
         )
 
-    def run(self, ctx: Context, motions: RigidMotions, points: SurfacePoints | None = None) -> dict:
+    def run(
+        self,
+        ctx: Context,
+        motions: RigidMotions,
+        points: SurfacePoints | None = None,
+        segmentation: Segmentation | None = None,
+    ) -> dict:
         p: JointParams = self.params  # type: ignore[assignment]
         P = len(motions.part_names)
         if P < 2:
@@ -94,7 +103,7 @@ class SvdJoint(Stage):
                 "joint moving (a part that is not rigid)?"
             )
         if fit.anchor == "min-norm" and points is not None:
-            fit = self._csp_anchored(ctx, fit, motions, points)
+            fit = self._csp_anchored(ctx, fit, motions, points, segmentation)
         joint = Joint(
             p.joint,
             p.parent,
@@ -109,7 +118,14 @@ class SvdJoint(Stage):
         )
         return {"joints": Joints((joint,))}
 
-    def _csp_anchored(self, ctx: Context, fit: JointFit, motions: RigidMotions, points: SurfacePoints) -> JointFit:
+    def _csp_anchored(
+        self,
+        ctx: Context,
+        fit: JointFit,
+        motions: RigidMotions,
+        points: SurfacePoints,
+        segmentation: Segmentation | None,
+    ) -> JointFit:
         p: JointParams = self.params  # type: ignore[assignment]
         if len(points) != len(motions.frame_names):
             raise StageError(
@@ -117,6 +133,17 @@ class SvdJoint(Stage):
             )
         ref = motions.reference_frame
         frames = [f["positions"] for f in points.frames]
+        if segmentation is not None:
+            try:
+                segmentation.check_points(points)
+            except ValueError as exc:
+                raise StageError(f"joint {p.joint!r}: the segmentation: {exc}") from None
+            wanted = {"midpoint": (p.parent, p.child), "parent": (p.parent,), "child": (p.child,)}[p.anchor_from]
+            parts = [labelled_points(frames, segmentation.labels, motions.poses, q) for q in wanted]
+            if all(len(X) for X in parts):
+                centre = np.mean([X.mean(axis=0) for X in parts], axis=0)
+                return anchored(fit, centre, "csp-centroids")
+            ctx.warn(f"joint {p.joint!r}: the segmentation labels no CSP of the {p.anchor_from} part(s)")
         pair = motions.poses[[p.parent, p.child]]
         labels = part_labels(frames[ref], frames, pair, ref, p.anchor_tol_m)
         anchor = csp_anchor(frames[ref], labels, p.anchor_from)
