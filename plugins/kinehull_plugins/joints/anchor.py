@@ -14,6 +14,8 @@ from scipy.spatial import cKDTree
 
 #: How a part's points give the anchor: the midpoint of both parts' centroids, or one part's centroid.
 ANCHOR_FROM = ("midpoint", "parent", "child")
+#: Which of (parent, child) each way of ``ANCHOR_FROM`` takes its centroid(s) from.
+ANCHOR_PARTS = {"midpoint": (0, 1), "parent": (0,), "child": (1,)}
 
 
 def part_labels(
@@ -64,7 +66,7 @@ def csp_anchor(reference: np.ndarray, labels: np.ndarray, how: str = "midpoint")
     it needs has no points. how: one of ``ANCHOR_FROM``."""
     if how not in ANCHOR_FROM:
         raise ValueError(f"anchor from {how!r}: expected one of {', '.join(ANCHOR_FROM)}")
-    wanted = {"midpoint": (0, 1), "parent": (0,), "child": (1,)}[how]
+    wanted = ANCHOR_PARTS[how]
     if any(not (labels == p).any() for p in wanted):
         return None
     return np.mean([reference[labels == p].mean(axis=0) for p in wanted], axis=0)

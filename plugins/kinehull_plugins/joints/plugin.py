@@ -9,7 +9,7 @@ from pydantic import Field
 
 from kinehull.artifacts import Joint, Joints, RigidMotions, Segmentation, SurfacePoints
 from kinehull.stage import Context, Params, Port, Stage, StageError
-from kinehull_plugins.joints.anchor import csp_anchor, labelled_points, part_labels
+from kinehull_plugins.joints.anchor import ANCHOR_PARTS, csp_anchor, labelled_points, part_labels
 from kinehull_plugins.joints.solve import (
     DEFAULT_MIN_ROTATION_DEG,
     DEFAULT_RANK_TOL,
@@ -138,7 +138,8 @@ class SvdJoint(Stage):
                 segmentation.check_points(points)
             except ValueError as exc:
                 raise StageError(f"joint {p.joint!r}: the segmentation: {exc}") from None
-            wanted = {"midpoint": (p.parent, p.child), "parent": (p.parent,), "child": (p.child,)}[p.anchor_from]
+            rows = (p.parent, p.child)
+            wanted = [rows[i] for i in ANCHOR_PARTS[p.anchor_from]]
             parts = [labelled_points(frames, segmentation.labels, motions.poses, q) for q in wanted]
             if all(len(X) for X in parts):
                 centre = np.mean([X.mean(axis=0) for X in parts], axis=0)
