@@ -10,7 +10,7 @@
 3. *Clusters*: truncated k-medoids on how differently two groups' tracks move their points
    (``trajectory_distances``, metres over all frames), one cluster per part.
 4. *Part motions*: per frame, each cluster's motion refitted to the CSPs of all its groups, from the
-   member's pose that explains them best, then refined from the frame before (``fit_parts``).
+   member's pose that explains them best.
 5. *Grow*: every CSP of every frame goes to the part whose motion explains it best over all frames
    (Eq. 7 on the median errors, as the dominant-motion initialiser scores them); then each part's
    motion is refitted to all frame-0 CSPs it won, and the CSPs labelled again (``grow`` rounds).
@@ -43,7 +43,7 @@ from .clustering import (
     spread_seeds,
     trajectory_distances,
 )
-from .group_fit import CSPGroups, adopt_neighbours, continuity_score, fit_best, group_costs, seen_in
+from .group_fit import CSPGroups, adopt_neighbours, continuity_score, fit_best, group_costs
 from .inputs import describe_capture, sequence_inputs
 from .point_error import motion_point_errors, sequence_point_errors
 
@@ -143,15 +143,7 @@ def fit_parts(
     starts (K, P, F, 4, 4) there (least ``continuity_score``), and the part's own pose in frame t-1
     moved on at its velocity. Why its own too: the members' tracks can all be lost in some frames
     (the elbow's forearm cluster, one or two groups, lost from frame 11 on), while the part, with all
-    its members' CSPs, keeps its track.
-
-    Then the fit is refined from frame t-1 (``seen_in``: the part's CSPs where it put them there,
-    with frame t-1's colours), from that fit and from the prediction, and the pose of least
-    ``continuity_score`` under that objective kept. Why: a one-way fit from frame 0 alone drifts
-    where the limb has turned far from its frame-0 pose (the right shoulder exercise, frame 13: 16 cm
-    off from the true motion itself, with all the arm's CSPs), because its shading and which of its
-    CSPs a camera sees have changed; one frame apart they have not, and the frame-0 fit as a start
-    keeps the chain from drifting."""
+    its members' CSPs, keeps its track."""
     poses = np.tile(np.eye(4), (part_csps.n, len(frames), 1, 1))
     for t in range(1, len(frames)):
         guess, r = predicted(poses, t), (radius if t >= 2 else np.inf)
@@ -165,14 +157,7 @@ def fit_parts(
         )
         given = starts[np.argmin(score, axis=0), np.arange(part_csps.n), t]
         tries = np.stack([given, guess]) if t >= 2 else given[None]
-        direct = fit_best(part_csps, frames[0], frames[t], tries, options, guess, r).motions
-        if t < 2:
-            poses[:, t] = direct
-            continue
-        back = np.linalg.inv(poses[:, t - 1])
-        seen = seen_in(part_csps, frames[0], frames[t - 1], poses[:, t - 1], options)
-        step = fit_best(seen, frames[t - 1], frames[t], np.stack([direct, guess]) @ back, options, guess @ back, r)
-        poses[:, t] = step.motions @ poses[:, t - 1]
+        poses[:, t] = fit_best(part_csps, frames[0], frames[t], tries, options, guess, r).motions
     return poses
 
 

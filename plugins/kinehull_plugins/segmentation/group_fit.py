@@ -32,7 +32,6 @@ from kinehull_plugins.aligner.csp_set import CSPSet
 from kinehull_plugins.aligner.error_model import FrameError, color_weights
 from kinehull_plugins.aligner.frames import FrameImages
 from kinehull_plugins.aligner.lm import robustify
-from kinehull_plugins.aligner.sampling import bilinear
 
 #: (i, j) of the 21 entries of a symmetric 6x6 matrix on and above the diagonal.
 _UPPER = np.triu_indices(6)
@@ -339,25 +338,3 @@ def adopt_neighbours(
     keep = refit_score < own[better]
     out[better[keep]] = refit[keep]
     return out
-
-
-def seen_in(
-    groups: CSPGroups, source: FrameImages, frame: FrameImages, motions: np.ndarray, options: AlignOptions
-) -> CSPGroups:
-    """The groups' CSPs (of ``source``) moved by their motions (S, 4, 4) into ``frame``, with the
-    colours ``frame``'s images show there: per CSP the mean over the cameras of ``frame`` that see
-    it (``group_weights`` over a half, the weights' mean); a CSP no camera sees keeps its colour and
-    only its silhouette term. What a fit from ``frame`` into the next frame starts from: the limb as it
-    looks one frame earlier, not as it looked in ``source`` before it turned (see ``fit_parts``)."""
-    w = group_weights(groups, source, frame, motions, options.tau, options.visibility)
-    seen = w > 0.5
-    Y = groups.moved(motions)
-    N, C = seen.shape
-    cam, uv = np.nonzero(seen)[1], frame.rig.project(Y).uv.reshape(N, C, 2)[seen]
-    sampled = bilinear(frame.images, cam, uv, derivative=False).values
-    weight = w[seen]
-    total = np.bincount(np.nonzero(seen)[0], weight, N)
-    mean = np.stack([np.bincount(np.nonzero(seen)[0], weight * sampled[:, k], N) for k in range(3)], axis=1)
-    has = total > 0
-    colors = np.where(has[:, None], mean / np.where(has, total, 1.0)[:, None], groups.csps.colors)
-    return CSPGroups(CSPSet(Y, colors, seen), groups.group, groups.n)
