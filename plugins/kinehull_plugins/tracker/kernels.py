@@ -1,5 +1,7 @@
 """Compiled inner loops of the tracker (numba, cached): the error model's rows with their pose
-Jacobian, and the capsule occlusion test.
+Jacobian (``pose_rows``) or the robust cost's normal equations (``pose_normal``, what the LM
+takes), forward kinematics with the DOF screws (``motions_and_screws``), and the capsule
+occlusion test.
 
 Why numba: the profile of the numpy tracker (docs/tracking.md, "Speed") spent 60% of a frame in the
 residual evaluations (``FrameError.residuals``, then ``KinematicTree.chain_gradients``: ~40 passes
@@ -10,6 +12,9 @@ temporary per solve). These loops do the same arithmetic once per element.
 faded colour, Eq. 1-2, with its off-image extension and held colour weights) chained on the
 kinematic screws as ``KinematicTree.chain_gradients`` does; ``tests/test_tracker.py`` checks it
 against those two, row for row. Both stay the reference: ``FrameError`` is the aligner's own path.
+``pose_normal`` shares the per-pair rows (``_pair_rows``) and is checked against ``pose_rows``
+through ``lm.robustify``; ``motions_and_screws`` against ``KinematicTree.forward`` and
+``chain_operands``. Round 4's profile and figures: docs/tracker_speed.md.
 The lens model is always applied (zero coefficients for a pinhole camera are exact), as in
 ``csp.kernels``: branch-free projection.
 """

@@ -5,7 +5,9 @@ distance and colour, Eq. 1-2) of the selected model points placed by forward kin
 Jacobian chains the error model's d r / d X on the tree's d X / d θ
 (``KinematicTree.chain_gradients``). Both are computed together by one compiled loop
 (``kernels.pose_rows``, checked against ``FrameError`` and ``chain_gradients`` in the tests).
-Optional soft joint limits add one row per limited DOF.
+The LM takes the robust cost's normal equations instead (``normal``: ``kernels.pose_normal``,
+never forming J; checked against ``pose_rows`` through ``lm.robustify``). Optional soft joint
+limits add one row per limited DOF.
 """
 
 from __future__ import annotations
