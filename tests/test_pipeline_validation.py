@@ -126,6 +126,23 @@ def test_slot_plugin_is_validated(registry):
     assert p.nodes["em"].params.step.params == {"scale": 2.0}
 
 
+def test_a_slot_parameter_alone_refines_the_default_slot(registry):
+    """``--set em.step.scale=2`` on a node whose file never names its slot keeps the default sub-stage."""
+    raw = {
+        "nodes": {
+            "src": {"kind": "source", "plugin": "toy-spheres"},
+            "hull": {"kind": "hull", "plugin": "voxel-carving", "inputs": {"sequence": "src.sequence"}},
+            "em": {"kind": "segmentation", "plugin": "toy-repeat", "inputs": {"hull": "hull.hull"}},
+        }
+    }
+    apply_overrides(raw, ["em.step.scale=2"])
+    step = build_pipeline(raw, registry).nodes["em"].params.step
+    assert step.plugin == "toy-volume" and step.params == {"scale": 2.0}
+    apply_overrides(raw, ["em.step.scale=big"])
+    with pytest.raises(PipelineError, match="slot 'step'.*parameter 'scale'"):
+        build_pipeline(raw, registry)
+
+
 def test_overrides(registry, toy_pipeline_file):
     p, warnings = load_pipeline(toy_pipeline_file, registry, ["hull.resolution=12", "source.frames=1"])
     assert p.nodes["hull"].params.resolution == 12 and p.nodes["source"].params.frames == 1

@@ -235,10 +235,21 @@ def format_validation(err: ValidationError) -> str:
     return "; ".join(parts)
 
 
+def _with_slot_defaults(stage: type[Stage], params: dict[str, Any]) -> dict[str, Any]:
+    """A slot's table without a ``plugin`` refines the slot's default sub-stage, so
+    ``--set model.segmentation.refiner.spatial_window=3`` keeps the default EM and refiner."""
+    out = dict(params)
+    for name in stage.slots:
+        given, default = out.get(name), stage.Params.model_fields[name].default
+        if isinstance(given, dict) and "plugin" not in given and isinstance(default, Slot):
+            out[name] = {"plugin": default.plugin, **default.params, **given}
+    return out
+
+
 def validate_params(stage: type[Stage], params: dict[str, Any], where: str, registry: Registry) -> Params:
     """The stage's parameter model built from ``params``; slots are checked against their kind."""
     try:
-        model = stage.Params.model_validate(params)
+        model = stage.Params.model_validate(_with_slot_defaults(stage, params))
     except ValidationError as err:
         raise PipelineError(f"{where} ({stage.key()}): {format_validation(err)}") from None
     for field_name, kind in stage.slots.items():
