@@ -9,6 +9,7 @@ import pytest
 
 from kinehull.cli import main
 from kinehull.pipeline import PipelineError, apply_overrides, build_pipeline, load_pipeline, parse_value
+from kinehull.registry import load_registry
 
 GOOD = """
 [nodes.source]
@@ -141,6 +142,18 @@ def test_a_slot_parameter_alone_refines_the_default_slot(registry):
     apply_overrides(raw, ["em.step.scale=big"])
     with pytest.raises(PipelineError, match="slot 'step'.*parameter 'scale'"):
         build_pipeline(raw, registry)
+
+
+def test_a_nested_slot_parameter_keeps_the_builders_other_defaults():
+    """The body-model builder's EM refiner differs from the refiner's own defaults: setting one of
+    its parameters keeps the others, and naming another segmentation plugin drops them."""
+    path, registry = Path(__file__).parents[1] / "pipelines" / "body_model.toml", load_registry()
+    p, _ = load_pipeline(path, registry, ["model.segmentation.refiner.spatial_window=5"])
+    refiner = p.nodes["model"].params.segmentation.params["refiner"]
+    assert (refiner["spatial_window"], refiner["spatial_agree"], refiner["min_relative_deg"]) == (5, 4, 20.0)
+    p, _ = load_pipeline(path, registry, ["model.segmentation.plugin=studio-truth"])
+    assert p.nodes["model"].params.segmentation.plugin == "studio-truth"
+    assert "refiner" not in p.nodes["model"].params.segmentation.params
 
 
 def test_overrides(registry, toy_pipeline_file):

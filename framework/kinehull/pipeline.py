@@ -236,13 +236,26 @@ def format_validation(err: ValidationError) -> str:
 
 
 def _with_slot_defaults(stage: type[Stage], params: dict[str, Any]) -> dict[str, Any]:
-    """A slot's table without a ``plugin`` refines the slot's default sub-stage, so
-    ``--set model.segmentation.refiner.spatial_window=3`` keeps the default EM and refiner."""
+    """A slot's table refines the slot's default sub-stage unless it names another plugin, so
+    ``--set model.segmentation.refiner.spatial_window=5`` keeps the default EM and the rest of
+    its refiner's settings."""
     out = dict(params)
     for name in stage.slots:
         given, default = out.get(name), stage.Params.model_fields[name].default
-        if isinstance(given, dict) and "plugin" not in given and isinstance(default, Slot):
-            out[name] = {"plugin": default.plugin, **default.params, **given}
+        if isinstance(default, Slot) and isinstance(given, dict):
+            out[name] = _refined({"plugin": default.plugin, **default.params}, given)
+    return out
+
+
+def _refined(default: dict[str, Any], given: dict[str, Any]) -> dict[str, Any]:
+    """``default`` with ``given`` merged in, table by table; a table naming another ``plugin`` than
+    the default's is a new variant and replaces it."""
+    if given.get("plugin", default.get("plugin")) != default.get("plugin"):
+        return given
+    out = dict(default)
+    for key, value in given.items():
+        nested = isinstance(value, dict) and isinstance(out.get(key), dict)
+        out[key] = _refined(out[key], value) if nested else value
     return out
 
 

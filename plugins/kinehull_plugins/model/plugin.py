@@ -48,7 +48,15 @@ STILL, MOVING = 0, 1  # the initializer's parts: the dominant (still body) and t
 class FromExercisesParams(Params):
     csp: Slot = Field(Slot(plugin="bounding-edge"), description="CSPs of every capture")
     initializer: Slot = Field(Slot(plugin="dominant-motion"), description="two parts per exercise: still, moving")
-    segmentation: Slot = Field(Slot(plugin="em"), description="EM on each exercise from the initial two parts")
+    # The spatial rule over 3 contour neighbours a side, as joint.toml: on the 20-frame body model
+    # the noisy elbow axes 6.6/4.9 -> 3.8/4.4 deg, upper arms -1.2 -> -0.4 cm, clean joints 1.8 -> 1.5 mm
+    # (docs/body_model.md).
+    segmentation: Slot = Field(
+        Slot(
+            plugin="em", refiner={"plugin": "scr-tcr", "spatial_window": 3, "spatial_agree": 4, "min_relative_deg": 20}
+        ),
+        description="EM on each exercise from the initial two parts",
+    )
     # EM's motions leave a hinge's s3/s1 above the solver's exact-motion default, and a few frames
     # of them are off: robust, as joint.toml.
     joints: Slot = Field(
