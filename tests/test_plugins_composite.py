@@ -119,3 +119,19 @@ def test_iterations_of_a_recording_without_iteration_marks_are_drawn_with_their_
     em = [entry for entry in drawn.log if entry[0] == "em"]
     assert set(em[:-1]) == {("em", "metrics", 0), ("em", "metrics", 1), ("em", "metrics", None)}
     assert em[-1] == ("em", "card", None)
+
+
+def test_warnings_inside_a_scope_name_the_item(tmp_path):
+    """A composite running one sub-stage per item (the body-model builder: per exercise) names the
+    item in every warning given inside, nested scopes outermost first; outside, none."""
+    ctx = Context("model", tmp_path, None, lambda *a: None, None, None)  # type: ignore[arg-type]
+    with ctx.scope("exercise 'left_elbow'"):
+        ctx.warn("EM did not converge")
+        with ctx.scope("frame 3"):
+            ctx.warn("few points")
+    ctx.warn("done")
+    assert ctx.warnings == [
+        "exercise 'left_elbow': EM did not converge",
+        "exercise 'left_elbow': frame 3: few points",
+        "done",
+    ]

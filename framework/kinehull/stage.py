@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import sys
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, ClassVar, Literal, TypeVar, get_args
@@ -86,9 +87,12 @@ class Context:
         self._make_stage = make_stage
         self.seed = seed
         self.warnings: list[str] = []
+        self._scopes: list[str] = []
 
     def warn(self, message: str) -> None:
-        """Report a degradation the run goes on with (shown, and kept in the node's record)."""
+        """Report a degradation the run goes on with (shown, and kept in the node's record),
+        prefixed by the open ``scope`` labels."""
+        message = ": ".join([*self._scopes, message])
         self.warnings.append(message)
         print(f"  [{self.node}] warning: {message}", file=sys.stderr)
 
@@ -119,6 +123,16 @@ class Context:
             if art is not None and not isinstance(art, Artifact):
                 raise TypeError(f"iteration {iteration}: output {port!r} is {type(art).__name__}, not an Artifact")
         self._iteration(self.node, iteration, outputs)
+
+    @contextmanager
+    def scope(self, label: str) -> Iterator[None]:
+        """Warnings given inside (by this stage or its sub-stages) start with ``label``: a composite
+        that runs one sub-stage per item (an exercise, a part) names the item its sub-stage warns about."""
+        self._scopes.append(label)
+        try:
+            yield
+        finally:
+            self._scopes.pop()
 
     def make_stage(self, kind: str, slot: Slot) -> Stage:
         """Instantiate a sub-stage chosen in a slot (already validated at load time)."""

@@ -123,7 +123,8 @@ class FromExercises(Stage):
         for i, name in enumerate(JOINT_NAMES):
             ctx.progress("exercises", i, len(JOINT_NAMES))
             t0 = time.perf_counter()
-            result, joint = self._exercise(ctx, acquisition[name], reference, ref_points)
+            with ctx.scope(f"exercise {name!r}"):  # its sub-stages' warnings name it
+                result, joint = self._exercise(ctx, acquisition[name], reference, ref_points)
             exercises[name] = result
             joints.append(joint)
             took = Metrics({"scalars": {"seconds": time.perf_counter() - t0}, "exercise": name})
@@ -186,7 +187,7 @@ class FromExercises(Stage):
                 if not keep.all():
                     gone = [points.frame_names[k] for k in np.flatnonzero(~keep)]
                     ctx.warn(
-                        f"exercise {name!r}: {len(gone)} frame(s) left out of EM, the limb back at its reference "
+                        f"{len(gone)} frame(s) left out of EM, the limb back at its reference "
                         f"pose (its part has few CSPs): {', '.join(gone[:8])}"
                     )
                     points, sequence, first = exercise_subset(points, sequence, first, np.flatnonzero(keep))
