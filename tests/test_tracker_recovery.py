@@ -12,11 +12,10 @@ from kinehull_plugins.studio.render import render_frame
 from kinehull_plugins.tracker.accuracy import limb_offsets_m, pose_accuracy
 from kinehull_plugins.tracker.groups import limbs
 from kinehull_plugins.tracker.model import studio_model
-from kinehull_plugins.tracker.problem import FitOptions
+from kinehull_plugins.tracker.problem import FitOptions, PoseProblem
 from kinehull_plugins.tracker.recovery import (
     choose,
     fibonacci_sphere,
-    limb_checks,
     limb_landmarks,
     pointing,
     recover_limb,
@@ -24,7 +23,7 @@ from kinehull_plugins.tracker.recovery import (
     turn_deg,
     twisted,
 )
-from kinehull_plugins.tracker.solve import SolveOptions, fit_frame, group_errors
+from kinehull_plugins.tracker.solve import SolveOptions, fit_frame, group_checks, part_points
 from kinehull_plugins.tracker.track import TrackOptions, auto_start, track
 
 
@@ -159,14 +158,28 @@ def test_a_mirrored_arm_is_turned_back(bent_arm):
     assert acc.angle_deg[0, :2].max() < 5, acc.angle_deg[0, :2]  # shoulder and elbow
 
 
-def test_limb_checks_match_the_fit_error_and_see_a_limb_outside(bent_arm):
+def test_group_checks_match_each_limbs_own_problem_and_see_a_limb_outside(bent_arm):
     model, frame, pose = bent_arm
     groups = limbs(model.tree)
     fit = SolveOptions().fit
-    checks = limb_checks(model, frame, pose, groups, fit, 2.0)
-    np.testing.assert_allclose(checks.error, group_errors(model, frame, pose, groups, fit), rtol=1e-12)
+
+    def own(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:  # the reference: one problem per limb
+        error, outside = [], []
+        for group in groups:
+            prob = PoseProblem(model, frame, p, group.dofs, part_points(model, group.parts), fit)
+            r, _ = prob.evaluate(prob.x0, False)
+            error.append(np.sqrt(r @ r / max(1, prob.n_rows + len(prob.lim_col))))
+            n_sil = len(r) - 3 * len(prob.sel_weight) - len(prob.lim_col)  # the silhouette rows first
+            outside.append((r[:n_sil] > 2.0 * np.sqrt(fit.alpha)).sum() / len(prob.sel_index))
+        return np.array(error), np.array(outside)
+
+    checks = group_checks(model, frame, pose, groups, fit, 2.0)
+    error, outside = own(pose)
+    np.testing.assert_allclose(checks.error, error, rtol=1e-12)
+    np.testing.assert_allclose(checks.outside, outside, atol=1e-12)
     assert checks.outside.max() < 0.02
     off = pose.copy()
     off[model.tree.dof_slices()["right_hip"]] = [np.radians(-70.0), 0.0, 0.0]
-    moved = limb_checks(model, frame, off, groups, fit, 2.0).outside
+    moved = group_checks(model, frame, off, groups, fit, 2.0).outside
+    np.testing.assert_allclose(moved, own(off)[1], atol=1e-12)
     assert moved[[g.name for g in groups].index("right_hip")] > 0.2 and moved[1] < 0.02

@@ -196,13 +196,13 @@ class PoseProblem:
         n_sil = len(r) - 3 * len(self.sel_weight) - len(self.lim_col)  # the silhouette rows come first
         return float(r[:n_sil].sum() / np.sqrt(self.options.alpha) / max(1, len(self.sel_index)))
 
-    def point_squares(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """At ``pose(x)``, per selected point (N,): the sum of its rows' squares and its row count
-        (a silhouette row per camera, three per colour pair); and the limit rows' squares (l,), DOF
-        ``dofs[lim_col]``. For a problem built with ``compact=False`` (the rows' fixed layout)."""
+    def point_squares(self, r: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Of the residuals ``r`` (``evaluate``'s), per selected point (N,): the sum of its rows'
+        squares and its row count (a silhouette row per camera, three per colour pair); and the
+        limit rows' squares (l,), DOF ``dofs[lim_col]``. For a problem built with ``compact=False``
+        (the rows' fixed layout: the N x C silhouette rows first)."""
         if self.compact:
             raise ValueError("point_squares needs the fixed row layout (compact=False)")
-        r, _ = self.evaluate(x, False)
         N, C, V = len(self.points), len(self.frame.cameras), len(self.sel_weight)
         point_of = np.flatnonzero(self.sel_index >= 0) // C  # colour pairs are in pair order
         sq = (r[: N * C].reshape(N, C) ** 2).sum(axis=1)

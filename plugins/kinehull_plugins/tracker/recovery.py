@@ -28,8 +28,8 @@ from kinehull_plugins.aligner.frames import FrameImages
 
 from .groups import Group
 from .model import TrackModel, evenly_spread
-from .problem import FitOptions, PoseProblem
-from .solve import SolveOptions, fit_frame, group_errors, part_points
+from .problem import FitOptions
+from .solve import SolveOptions, fit_frame, group_errors
 
 
 @dataclass(frozen=True)
@@ -264,30 +264,6 @@ def choose(mismatch: np.ndarray, error: np.ndarray, tol: float, slack: float, ma
 def suspicion(error: float, history: list[float]) -> float:
     """A limb's error ``error`` over the median of its recent errors (0 without any)."""
     return error / float(np.median(history)) if history else 0.0
-
-
-@dataclass(frozen=True)
-class LimbChecks:
-    """Per group at one fitted pose: error (G,) RMS residual (colour units, as ``group_errors``);
-    outside (G,) share of its (point, camera) pairs more than the given pixels outside the
-    silhouettes."""
-
-    error: np.ndarray
-    outside: np.ndarray
-
-
-def limb_checks(
-    model: TrackModel, frame: FrameImages, pose: np.ndarray, groups: Sequence[Group], fit: FitOptions, px: float
-) -> LimbChecks:
-    """Both figures of each group at ``pose`` from one residual evaluation per group."""
-    error, outside = np.empty(len(groups)), np.empty(len(groups))
-    for g, group in enumerate(groups):
-        prob = PoseProblem(model, frame, pose, group.dofs, part_points(model, group.parts), fit)
-        r, _ = prob.evaluate(prob.x0, False)
-        error[g] = np.sqrt(r @ r / max(1, prob.n_rows + len(prob.lim_col)))
-        n_sil = len(r) - 3 * len(prob.sel_weight) - len(prob.lim_col)  # the silhouette rows come first
-        outside[g] = float((r[:n_sil] > px * np.sqrt(fit.alpha)).sum() / max(1, len(prob.sel_index)))
-    return LimbChecks(error, outside)
 
 
 @dataclass(frozen=True)

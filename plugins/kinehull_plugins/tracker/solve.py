@@ -112,19 +112,45 @@ def _weight_change(a: PoseProblem, b: PoseProblem) -> float:
     return float(np.abs(a.weights - b.weights).sum() / max(a.weights.sum(), 1e-12))
 
 
-def group_errors(
-    model: TrackModel, frame: FrameImages, pose: np.ndarray, groups: Sequence[Group], options: FitOptions
-) -> np.ndarray:
-    """(G,) RMS error (colour units) of each group's points at ``pose``, colour weights at ``pose``
-    (its soft limits' rows included). One problem over all the groups' points: a point's rows and
-    colour weights do not depend on the group it is counted in."""
+@dataclass(frozen=True)
+class GroupChecks:
+    """Per group at one pose: error (G,) RMS residual (colour units, its soft limits' rows
+    included); outside (G,) share of its (point, camera) pairs more than the given pixels outside
+    the silhouettes."""
+
+    error: np.ndarray
+    outside: np.ndarray
+
+
+def group_checks(
+    model: TrackModel,
+    frame: FrameImages,
+    pose: np.ndarray,
+    groups: Sequence[Group],
+    options: FitOptions,
+    outside_px: float = np.inf,
+) -> GroupChecks:
+    """Both figures of each group at ``pose``, colour weights at ``pose``, from one residual
+    evaluation over all the groups' points: a point's rows and colour weights do not depend on the
+    group it is counted in."""
     parts = np.unique(np.concatenate([g.parts for g in groups]))
     dofs = np.unique(np.concatenate([g.dofs for g in groups]))
     prob = PoseProblem(model, frame, pose, dofs, part_points(model, parts), options, compact=False)
-    sq, rows, lim_sq = prob.point_squares(prob.x0)
+    r, _ = prob.evaluate(prob.x0, False)
+    sq, rows, lim_sq = prob.point_squares(r)
+    N, C = len(prob.points), len(frame.cameras)
+    out_pairs = (r[: N * C].reshape(N, C) > outside_px * np.sqrt(options.alpha)).sum(axis=1)
     lim_dof = prob.dofs[prob.lim_col]
-    out = np.empty(len(groups))
+    error, outside = np.empty(len(groups)), np.empty(len(groups))
     for g, group in enumerate(groups):
         on, lim = np.isin(prob.part, group.parts), np.isin(lim_dof, group.dofs)
-        out[g] = np.sqrt((sq[on].sum() + lim_sq[lim].sum()) / max(1, rows[on].sum() + lim.sum()))
-    return out
+        error[g] = np.sqrt((sq[on].sum() + lim_sq[lim].sum()) / max(1, rows[on].sum() + lim.sum()))
+        outside[g] = out_pairs[on].sum() / max(1, on.sum() * C)
+    return GroupChecks(error, outside)
+
+
+def group_errors(
+    model: TrackModel, frame: FrameImages, pose: np.ndarray, groups: Sequence[Group], options: FitOptions
+) -> np.ndarray:
+    """(G,) each group's RMS error at ``pose`` (``group_checks``)."""
+    return group_checks(model, frame, pose, groups, options).error

@@ -16,8 +16,8 @@ from .groups import Group, limbs, whole
 from .inputs import MIN_VIEWS, views_of_subject
 from .model import TrackModel
 from .prediction import predict
-from .recovery import DEFAULT_RECOVERY, LimbScorer, RecoveryOptions, limb_checks, recover_limb, suspicion
-from .solve import DEFAULT_SOLVE, SolveOptions, fit_frame, group_errors
+from .recovery import DEFAULT_RECOVERY, LimbScorer, RecoveryOptions, recover_limb, suspicion
+from .solve import DEFAULT_SOLVE, SolveOptions, fit_frame, group_checks, group_errors
 
 METHODS = ("hierarchical", "all-at-once")
 #: hinge angles (degrees from the reference) each limb of the automatic start is fitted from
@@ -105,7 +105,7 @@ def track(
                 guess[dofs] = poses[fitted[-1], dofs]
             fit = fit_frame(model, frame, guess, groups, options.solve)
             poses[k] = fit.pose
-            checks = limb_checks(model, frame, fit.pose, limb_groups, options.solve.fit, options.recovery.outside_px)
+            checks = group_checks(model, frame, fit.pose, limb_groups, options.solve.fit, options.recovery.outside_px)
             errors[k] = checks.error
             if options.recovery.enabled:
                 previous = fitted[-1] if fitted else None
@@ -175,7 +175,7 @@ def _recover(
                 f"silhouettes); re-acquired from the {fix.source} hypothesis (error {fix.error:.1f})"
             )
             result.poses[k] = fix.pose
-            checks = limb_checks(model, frame, fix.pose, limb_groups, options.solve.fit, rec.outside_px)
+            checks = group_checks(model, frame, fix.pose, limb_groups, options.solve.fit, rec.outside_px)
             result.limb_error[k], outside = checks.error, checks.outside
     for g in range(len(limb_groups)):
         history[g].append(float(result.limb_error[k, g]))
