@@ -91,3 +91,17 @@ def test_shared_frames_builds_each_frame_once_within_the_scope():
         assert frame_images(changed, 1) is not first
         assert np.array_equal(frame_images(changed, 1).images, 255 - images[1])
     assert frame_images(seq, 1) is not first
+
+
+def test_the_distance_tables_are_the_same_every_call():
+    """OpenCV's exact transform alternates between two results a few 1e-6 px apart; the tables
+    are exact (the root of dx² + dy²) and equal call after call."""
+    from scipy import ndimage
+
+    from kinehull_plugins.hull.silhouette import silhouette_distance
+
+    yy, xx = np.mgrid[:60, :80]
+    mask = (xx - 40.3) ** 2 + (yy - 29.6) ** 2 < 15.2**2
+    tables = [silhouette_distance(mask) for _ in range(6)]
+    assert all(np.array_equal(t, tables[0]) for t in tables)
+    np.testing.assert_array_equal(tables[0], ndimage.distance_transform_edt(~mask).astype(np.float32))

@@ -42,5 +42,13 @@ def sample_masks(
 
 
 def silhouette_distance(mask: np.ndarray) -> np.ndarray:
-    """(H, W) float32 distance in pixels from each pixel to the nearest silhouette pixel (0 inside)."""
-    return cv2.distanceTransform((~mask).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+    """(H, W) float32 distance in pixels from each pixel to the nearest silhouette pixel (0 inside).
+
+    OpenCV's exact transform is not bit-reproducible: the same mask gives two results, call after
+    call, a few 1e-6 px apart (opencv-python 5.1), which is enough to move an LM run. The exact
+    distance is the root of an integer (dx² + dy²), so squaring and rounding recovers it (the
+    error would have to reach 0.25 / d px): the same table every call."""
+    d = cv2.distanceTransform((~mask).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+    np.multiply(d, d, out=d)
+    np.rint(d, out=d)
+    return np.sqrt(d, out=d)
