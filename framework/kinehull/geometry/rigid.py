@@ -35,6 +35,14 @@ def invert(M: np.ndarray) -> np.ndarray:
     return to_matrix(R.T, -R.T @ M[:3, 3])
 
 
+def to_reference(frames: list[np.ndarray], poses: np.ndarray) -> np.ndarray:
+    """(sum N_f, 3) every frame's points ``frames`` (F arrays (N_f, 3)) carried back to the
+    reference frame by ``poses`` (F, 4, 4), ``X_f = M_f X_ref``."""
+    if not len(frames):
+        return np.zeros((0, 3))
+    return np.concatenate([apply(invert(M), x) for x, M in zip(frames, poses)])
+
+
 def rotation_angle_deg(R: np.ndarray) -> np.ndarray:
     """R: (..., 3, 3) -> (...,) rotation angle in degrees.
 

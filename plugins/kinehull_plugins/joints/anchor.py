@@ -12,6 +12,8 @@ from collections.abc import Sequence
 import numpy as np
 from scipy.spatial import cKDTree
 
+from kinehull.geometry.rigid import to_reference
+
 #: How a part's points give the anchor: the midpoint of both parts' centroids, or one part's centroid.
 ANCHOR_FROM = ("midpoint", "parent", "child")
 #: Which of (parent, child) each way of ``ANCHOR_FROM`` takes its centroid(s) from.
@@ -54,11 +56,7 @@ def labelled_points(
     frames: F arrays (N_t, 3); labels: F arrays (N_t,) of part indices (a segmentation's);
     motions: (P, F, 4, 4) ``X_t = M_t X_ref``, row ``part`` used.
     """
-    out = []
-    for t, (X, lab) in enumerate(zip(frames, labels)):
-        R, tr = motions[part, t, :3, :3], motions[part, t, :3, 3]
-        out.append((X[lab == part] - tr) @ R)  # R^T (X - t), row-wise
-    return np.concatenate(out) if out else np.zeros((0, 3))
+    return to_reference([X[lab == part] for X, lab in zip(frames, labels)], motions[part])
 
 
 def csp_anchor(reference: np.ndarray, labels: np.ndarray, how: str = "midpoint") -> np.ndarray | None:

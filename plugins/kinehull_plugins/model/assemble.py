@@ -19,7 +19,7 @@ from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
 from kinehull.geometry.kinematics import KinematicTree
-from kinehull.geometry.rigid import apply, invert, rotation_angle_deg
+from kinehull.geometry.rigid import apply, rotation_angle_deg, to_reference
 
 
 @dataclass(frozen=True, eq=False)
@@ -139,7 +139,7 @@ def frames_in_still_pose(frames: list[np.ndarray], still_poses: np.ndarray) -> n
     The moving part then lies turned about the joint, which for a hinge keeps every point's place
     along the axis and its distance from it: what ``centre_on_axis`` measures. At 160x120 the
     reference frame alone had 1 to 6 CSPs near each hinge line, under ``centre_on_axis``'s 8."""
-    return np.concatenate([apply(invert(M), x) for x, M in zip(frames, still_poses)])
+    return to_reference(frames, still_poses)
 
 
 def joint_depths(tree: KinematicTree) -> np.ndarray:
