@@ -4,7 +4,8 @@ Files (``write_model`` / ``read_model``; format in docs/body_model.md)::
 
     model.json   {"format": "kinehull-body-model", "format_version": 1, "tree": KinematicTree.to_dict(),
                   "dof_names": [...], "reference_pose": [...], "frame_name": "...",
-                  "joint_residuals_mm": [...], "part_points": [N_0, ..., N_P-1]}
+                  "joint_residuals_mm": [...], "part_points": [N_0, ..., N_P-1], "n_cameras": C,
+                  "light": "none" | "lambert" | ... | "unknown"}
     model.npz    points (N, 3) float64 and colors (N, 3) float32, the parts' rows one after another
                  in part order (np.load with allow_pickle=False)
 """
@@ -33,6 +34,8 @@ MODEL_JSON, MODEL_NPZ = "model.json", "model.npz"
 RESIDUAL_WARN_MM = 20.0
 #: ``check()`` warns about a part with fewer surface points than this.
 MIN_PART_POINTS = 20
+#: ``BodyModel.light`` when it is not known: a real acquisition, or a file written before it was recorded.
+UNKNOWN_LIGHT = "unknown"
 #: A colour per part index (the body model's 9 parts; the tracked model over the images uses them too).
 PART_COLORS = np.array(
     [[200, 200, 200], [230, 80, 60], [240, 150, 60], [60, 130, 230], [60, 200, 230], [80, 190, 90], [170, 230, 90],
@@ -54,7 +57,10 @@ class BodyModel(Artifact):
     it (root rotation 0, root translation the torso origin, joint rotations 0); frame_name: that
     frame; joint_residuals_mm (J,): each joint's fit residual; n_cameras: how many cameras the
     reference capture had (0: not recorded, files written before it was), so that a tracker can
-    tell a capture with fewer."""
+    tell a capture with fewer; light: the light its colours were seen under, the studio's light
+    setting of the reference capture (``"none"``: pure albedo, ``"lambert"``) or ``UNKNOWN_LIGHT``,
+    so that a tracker's run can tell a capture lit otherwise (the colours cannot follow a change
+    of shading)."""
 
     type_name = "BodyModel"
     tree: KinematicTree
@@ -64,6 +70,7 @@ class BodyModel(Artifact):
     frame_name: str
     joint_residuals_mm: np.ndarray
     n_cameras: int = 0
+    light: str = UNKNOWN_LIGHT
 
     def __post_init__(self) -> None:
         P, J = len(self.tree.part_names), len(self.tree.joint_names)
@@ -93,6 +100,8 @@ class BodyModel(Artifact):
         if int(self.n_cameras) < 0:
             raise ValueError(f"n_cameras must be >= 0 (0: not recorded), got {self.n_cameras}")
         object.__setattr__(self, "n_cameras", int(self.n_cameras))
+        if not isinstance(self.light, str) or not self.light:
+            raise ValueError(f"light must be a non-empty name ({UNKNOWN_LIGHT!r}: not known), got {self.light!r}")
 
     @property
     def part_names(self) -> tuple[str, ...]:
@@ -120,6 +129,7 @@ class BodyModel(Artifact):
             "joint_residuals_mm": self.joint_residuals_mm.tolist(),
             "part_points": self.counts().tolist(),
             "n_cameras": self.n_cameras,
+            "light": self.light,
         }
 
     @classmethod
@@ -143,9 +153,10 @@ class BodyModel(Artifact):
                 f"points {points.shape} and colors {colors.shape}, but the header's parts hold {sum(counts)} points"
             )
         cuts = np.cumsum(counts)[:-1]
-        cameras = int(header.get("n_cameras", 0))  # absent from files written before it was recorded
+        # n_cameras and light are absent from files written before they were recorded
+        cameras, light = int(header.get("n_cameras", 0)), header.get("light", UNKNOWN_LIGHT)
         parts = tuple(np.split(points, cuts)), tuple(np.split(colors, cuts))
-        return cls(tree, *parts, np.asarray(pose), frame, np.asarray(res), cameras)
+        return cls(tree, *parts, np.asarray(pose), frame, np.asarray(res), cameras, light)
 
     def to_records(self) -> Iterator[Record]:
         yield self.header(), {"points": np.concatenate(self.points), "colors": np.concatenate(self.colors)}
@@ -195,6 +206,27 @@ class BodyModel(Artifact):
         rec.log(f"{path}/skeleton", rr.LineStrips3D(strips, labels=list(self.tree.joint_names), radii=0.006))
         centres = origins[list(self.tree.children)]
         rec.log(f"{path}/joints", rr.Points3D(centres, labels=list(self.tree.joint_names), radii=0.015))
+
+
+def light_mismatch(model_light: str, capture_light: str | None) -> str | None:
+    """Why a capture lit ``capture_light`` (None: not recorded) should not be tracked with a model
+    whose colours were seen under ``model_light``; None when the two agree or the capture's light
+    is not known. The model's colours are fixed: under another light (or one whose shading changes
+    as a limb turns while the model's does not) the colour term pulls each part towards where the
+    shading matches (docs/tracking.md: a left shoulder 4.3 -> 26.8 deg, through a wrong twist)."""
+    if capture_light is None or capture_light == model_light:
+        return None
+    if model_light == UNKNOWN_LIGHT:
+        return (
+            f"the capture is lit {capture_light!r}, but the model does not record the light its colours were "
+            "seen under (a real acquisition, or a model.json written before it was recorded): if its "
+            "acquisition was lit otherwise, the colour term will bias the pose"
+        )
+    return (
+        f"the capture is lit {capture_light!r}, but the model's colours were seen under {model_light!r} "
+        "(its acquisition's light): the colour term will pull the parts towards where the shading matches "
+        f"(a twist of a limb, several degrees); light the capture as the acquisition ({model_light!r})"
+    )
 
 
 def write_model(model: BodyModel, folder: str | Path) -> tuple[Path, Path]:

@@ -25,6 +25,7 @@ from kinehull.artifacts import (
     SurfacePoints,
 )
 from kinehull.artifacts.acquisition import Capture
+from kinehull.artifacts.body_model import UNKNOWN_LIGHT
 from kinehull.geometry.rigid import apply, invert
 from kinehull.stage import Context, Params, Port, Slot, Stage, StageError
 from kinehull_plugins.model.assemble import (
@@ -41,6 +42,7 @@ from kinehull_plugins.model.assemble import (
 from kinehull_plugins.segmentation.inputs import frames_subset
 from kinehull_plugins.studio.acquisition import REFERENCE
 from kinehull_plugins.studio.body import BODY_SHAPE, HINGE_NAMES, JOINT_CHILD, JOINT_NAMES, JOINT_PARENT, PART_NAMES
+from kinehull_plugins.studio.truth import recorded_light
 
 STILL, MOVING = 0, 1  # the initializer's parts: the dominant (still body) and the other (the limb)
 
@@ -147,6 +149,8 @@ class FromExercises(Stage):
             reference.frame_names[0],
             np.array([exercises[j].residual_mm for j in JOINT_NAMES]),
             len(ref_sequence.rig.cameras),
+            # the reference capture's colours become the model's: the light they were seen under
+            recorded_light(acquisition[REFERENCE].ground_truth) or UNKNOWN_LIGHT,
         )
         seg = Segmentation.for_points(ref_points, [labels], PART_NAMES)
         return {"model": model, "joints": Joints(tuple(joints)), "segmentation": seg, "points": ref_points}

@@ -27,8 +27,8 @@ def tree_at_pose(tree: KinematicTree, pose: np.ndarray) -> tuple[KinematicTree, 
 def true_body_model(
     subject: ArticulatedHuman, pose: np.ndarray, points_per_part: int = 400, seed: int = 0, frame_name: str = "000000"
 ) -> BodyModel:
-    """The subject's model at ``pose`` (22,): surface samples of every part (albedo colours, 0..255)
-    in part frames whose axes are the world axes at that pose."""
+    """The subject's model at ``pose`` (22,): surface samples of every part (albedo colours, 0..255:
+    light ``none``) in part frames whose axes are the world axes at that pose."""
     T = subject.forward(pose)
     tree, reference = tree_at_pose(subject.tree, pose)
     points, colors = [], []
@@ -36,4 +36,5 @@ def true_body_model(
         local, _ = subject.sample_surface(p, points_per_part, seed)
         points.append(local @ T[p, :3, :3].T)  # world orientation, origin kept at the joint
         colors.append((255.0 * np.clip(subject.albedo(p, local), 0, 1)).astype(np.float32))
-    return BodyModel(tree, tuple(points), tuple(colors), reference, frame_name, np.zeros(len(tree.joint_names)))
+    joints = len(tree.joint_names)
+    return BodyModel(tree, tuple(points), tuple(colors), reference, frame_name, np.zeros(joints), light="none")

@@ -21,6 +21,9 @@ MAX_TURNTABLE_STEP_DEG = 45.0
 #: a BVH joint faster than this between two source frames (m/s) is no recorded motion: a body stays
 #: under ~10 (the CMU kick's foot), a leading reference pose jumps at ~80 (docs/tracker_recovery.md)
 MAX_SOURCE_SPEED_M_S = 30.0
+#: The ``light`` setting: Lambertian shading (the default ``Light``) or pure albedo, named as
+#: ``texture.light_name`` names them.
+StudioLight = Literal["lambert", "none"]
 
 
 def turntable_step_deg(motion: str, frames: int) -> float | None:
@@ -47,7 +50,7 @@ class StudioParams(Params):
     sway: float = Field(
         1.0, ge=0, le=5, description="exercise: the body's rigid sway (1: a few degrees and cm; 0: still)"
     )
-    light: Literal["lambert", "none"] = Field("lambert", description="Lambertian shading or pure albedo")
+    light: StudioLight = Field("lambert", description="Lambertian shading or pure albedo")
     background: Literal["default", "plate"] = Field(
         "default", description="default: each camera's plain backdrop; plate: a textured floor and wall"
     )

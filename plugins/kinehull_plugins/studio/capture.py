@@ -83,8 +83,8 @@ class StudioSpec:
         """The spec ``to_dict`` wrote (a capture's ``ground_truth.json``, key ``spec``)."""
         d = dict(d)
         d["body"] = BodyParams(**d["body"])
-        if d["light"] is not None:  # JSON turned its direction tuple into a list
-            d["light"] = Light(**{**d["light"], "direction": tuple(d["light"]["direction"])})
+        if d["light"] is not None:
+            d["light"] = Light.from_dict(d["light"])
         d["noise"] = NoiseParams(**d["noise"])
         return cls(**d)
 

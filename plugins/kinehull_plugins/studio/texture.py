@@ -30,6 +30,22 @@ class Light:
         l = l / np.linalg.norm(l)
         return self.ambient + self.diffuse * np.maximum(normals @ l, 0.0)
 
+    @classmethod
+    def from_dict(cls, d: dict) -> Light:
+        """The light ``dataclasses.asdict`` wrote (JSON turned its direction tuple into a list)."""
+        return cls(**{**d, "direction": tuple(d["direction"])})
+
+
+def light_name(light: Light | None) -> str:
+    """The light as the studio's ``light`` setting names it: ``none`` (pure albedo), ``lambert``
+    (the default ``Light()``); any other light ``lambert`` with its fields, so that two captures'
+    names are equal exactly when their lights are."""
+    if light is None:
+        return "none"
+    if light == Light():
+        return "lambert"
+    return f"lambert(direction={list(light.direction)}, ambient={light.ambient:g}, diffuse={light.diffuse:g})"
+
 
 @dataclass(frozen=True, eq=False)
 class PartTexture:

@@ -22,6 +22,7 @@ from kinehull.geometry.rigid import invert
 from kinehull_plugins.sources.easymocap import read_ground_truth
 
 from .body import JOINT_CHILD, JOINT_PARENT, ArticulatedHuman, BodyParams
+from .texture import Light, light_name
 
 FORMAT = "kinehull-studio"
 #: Array name -> shape, with F frames, C cameras; the rest fixed by the studio's 9-part, 22-DOF body.
@@ -42,6 +43,19 @@ ARRAY_SHAPES: dict[str, tuple[str | int, ...]] = {
     "true_dist": ("C", 5),
 }
 META_KEYS = ("frames", "cameras", "part_names", "joint_names", "hinge_names", "dof_names", "spec", "body", "motion")
+
+
+def recorded_light(gt: GroundTruth | None) -> str | None:
+    """The light a capture was rendered under (``texture.light_name``), from its ground truth's
+    ``spec``; None when that is not recorded (no ground truth: a real capture, or not a studio one)."""
+    spec = None if gt is None else gt.meta.get("spec")
+    if not isinstance(spec, dict) or "light" not in spec:
+        return None
+    light = spec["light"]
+    try:
+        return light_name(None if light is None else Light.from_dict(light))
+    except (TypeError, KeyError):
+        return None  # a spec of another shape says nothing certain about the light
 
 
 class TruthError(ValueError):
