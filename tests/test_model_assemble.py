@@ -7,13 +7,12 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from kinehull.artifacts import SurfacePoints
-from kinehull.geometry.rigid import invert, to_matrix
+from kinehull.geometry.rigid import invert, to_matrix, to_reference
 from kinehull_plugins.model.assemble import (
     ExerciseResult,
     assemble,
     centre_on_axis,
     flexion_sign,
-    frames_in_still_pose,
     informative_frames,
     joint_depths,
     pose_subtree,
@@ -130,7 +129,7 @@ def test_a_sparse_reference_centres_its_hinge_from_the_exercise_frames() -> None
         sway = to_matrix(Rotation.from_rotvec([0.0, 0.0, np.radians(k)]).as_matrix(), np.array([0.01 * k, 0.0, 0.0]))
         frames.append(x @ sway[:3, :3].T + sway[:3, 3])
         still.append(sway)
-    around = frames_in_still_pose(frames, np.stack(still))
+    around = to_reference(frames, np.stack(still))  # as the builder brings an exercise's frames back
     found = centre_on_axis(start, axis, np.concatenate([reference, around]), 0.03)
     assert np.linalg.norm(found) < 2e-3
 

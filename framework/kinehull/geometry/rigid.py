@@ -36,7 +36,7 @@ def invert(M: np.ndarray) -> np.ndarray:
 
 
 def to_reference(frames: list[np.ndarray], poses: np.ndarray) -> np.ndarray:
-    """(sum N_f, 3) every frame's points ``frames`` (F arrays (N_f, 3)) carried back to the
+    """(sum N_f, ..., 3) every frame's points ``frames`` (F arrays (N_f, ..., 3)) carried back to the
     reference frame by ``poses`` (F, 4, 4), ``X_f = M_f X_ref``."""
     if not len(frames):
         return np.zeros((0, 3))

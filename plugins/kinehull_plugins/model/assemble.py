@@ -19,7 +19,7 @@ from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
 from kinehull.geometry.kinematics import KinematicTree
-from kinehull.geometry.rigid import apply, rotation_angle_deg, to_reference
+from kinehull.geometry.rigid import apply, rotation_angle_deg
 
 
 @dataclass(frozen=True, eq=False)
@@ -131,15 +131,6 @@ def centre_on_axis(
         return centre
     lo, hi = np.percentile(along[near], [5, 95])
     return centre + axis * (lo + hi) / 2
-
-
-def frames_in_still_pose(frames: list[np.ndarray], still_poses: np.ndarray) -> np.ndarray:
-    """(sum N_f, 3) every frame's points ``frames`` (F arrays (N_f, 3)) moved back by the still part's
-    motion ``still_poses`` (F, 4, 4), ``X_f = M_f X_ref``: the whole capture in its reference frame.
-    The moving part then lies turned about the joint, which for a hinge keeps every point's place
-    along the axis and its distance from it: what ``centre_on_axis`` measures. At 160x120 the
-    reference frame alone had 1 to 6 CSPs near each hinge line, under ``centre_on_axis``'s 8."""
-    return to_reference(frames, still_poses)
 
 
 def joint_depths(tree: KinematicTree) -> np.ndarray:

@@ -26,14 +26,13 @@ from kinehull.artifacts import (
 )
 from kinehull.artifacts.acquisition import Capture
 from kinehull.artifacts.body_model import UNKNOWN_LIGHT
-from kinehull.geometry.rigid import apply, invert
+from kinehull.geometry.rigid import apply, invert, to_reference
 from kinehull.stage import Context, Params, Port, Slot, Stage, StageError
 from kinehull_plugins.model.assemble import (
     ExerciseResult,
     assemble,
     centre_on_axis,
     flexion_sign,
-    frames_in_still_pose,
     informative_frames,
     pose_subtree,
     subtree_labels,
@@ -226,8 +225,12 @@ class FromExercises(Stage):
         target = ref_points.frames[0]["positions"]
         centre, axis = moved.centre, moved.axis
         if axis is not None and p.hinge_radius_m > 0:
-            # the reference's CSPs and every exercise frame's: at 160x120 the reference alone is too sparse
-            around = apply(G, frames_in_still_pose([f["positions"] for f in points.frames], poses[STILL]))
+            # The reference's CSPs and every exercise frame's: at 160x120 the reference frame alone had
+            # 1 to 6 CSPs near each hinge line, under centre_on_axis's 8. Brought back by the still part's
+            # motion, the whole capture lies in the exercise's reference frame with the moving part
+            # turned about the joint, which for a hinge keeps every point's place along the axis and its
+            # distance from it: what centre_on_axis measures.
+            around = apply(G, to_reference([f["positions"] for f in points.frames], poses[STILL]))
             centre = centre_on_axis(centre, axis, np.concatenate([target, around]), p.hinge_radius_m)
         posed = pose_subtree(moved.moving, candidates, target, centre, p.near_m)
         if axis is not None:
@@ -295,12 +298,11 @@ def merged_into_first(points: SurfacePoints, poses: np.ndarray) -> SurfacePoints
     """One frame (named as the first) of every frame's CSPs moved into the first frame by the rigid
     ``poses`` (F, 4, 4), ``X_t = M_t X_0``; bounding-edge segments move along and stay attached."""
     frames = list(points.frames)
-    back = [invert(M) for M in poses]
     out = {}
     for key in frames[0]:
         out[key] = np.concatenate([f[key] for f in frames])
-    out["positions"] = np.concatenate([apply(B, f["positions"]) for f, B in zip(frames, back)])
-    out["segments"] = np.concatenate([apply(B, f["segments"]) for f, B in zip(frames, back)])
+    out["positions"] = to_reference([f["positions"] for f in frames], poses)
+    out["segments"] = to_reference([f["segments"] for f in frames], poses)  # (N, 2, 3): both ends
     starts = np.cumsum([0] + [len(f["positions"]) for f in frames[:-1]])
     out["segment_ray"] = np.concatenate([f["segment_ray"] + s for f, s in zip(frames, starts)]).astype(np.int32)
     return SurfacePoints((out,), points.frame_names[:1], points.camera_names)
