@@ -6,6 +6,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from toy_plugins import em_pipeline
 
 from kinehull.cli import main
 from kinehull.pipeline import PipelineError, apply_overrides, build_pipeline, load_pipeline, parse_value
@@ -154,6 +155,41 @@ def test_a_nested_slot_parameter_keeps_the_builders_other_defaults():
     p, _ = load_pipeline(path, registry, ["model.segmentation.plugin=studio-truth"])
     assert p.nodes["model"].params.segmentation.plugin == "studio-truth"
     assert "refiner" not in p.nodes["model"].params.segmentation.params
+
+
+def test_a_slots_variant_change_follows_the_nodes_rule(registry):
+    """One rule for ``node.plugin=`` and ``node.slot.plugin=``: the parameters set for the old
+    variant (the file's, and the slot's defaults) that the new one takes are kept, the others
+    dropped with a warning naming them. Before, a slot's new plugin replaced its defaults silently."""
+    path = Path(__file__).parents[1] / "pipelines" / "body_model.toml"
+    p, warnings = load_pipeline(path, registry, ["model.segmentation.plugin=studio-truth"])
+    assert p.nodes["model"].params.segmentation.plugin == "studio-truth"
+    assert warnings == [
+        "node 'model' slot 'segmentation': variant changed from 'em' to 'studio-truth', which does not take the "
+        "parameter(s) refiner (the slot's default): dropped (set them again with --set)"
+    ]
+    # robust-svd -> svd: the builder's rank_tol for EM's motions is kept (svd's own default is 0.05)
+    p, warnings = load_pipeline(path, registry, ["model.joints.plugin=svd"])
+    joints = p.nodes["model"].params.joints
+    assert (joints.plugin, joints.params["rank_tol"], warnings) == ("svd", 0.15, [])
+    # naming the variant it already has changes nothing, nested too
+    p, warnings = load_pipeline(path, registry, ["model.segmentation.refiner.plugin=scr-tcr"])
+    refiner = p.nodes["model"].params.segmentation.params["refiner"]
+    assert (refiner["spatial_window"], refiner["spatial_agree"], warnings) == (3, 4, [])
+
+    raw = em_pipeline({"plugin": "toy-volume", "scale": 2.0})  # the file's slot parameter
+    warnings = apply_overrides(raw, ["em.step.plugin=toy-fail"], registry.parameter_names, registry.slot_defaults)
+    assert raw["nodes"]["em"]["params"]["step"] == {"plugin": "toy-fail"}
+    assert warnings == [
+        "node 'em' slot 'step': variant changed from 'toy-volume' to 'toy-fail', which does not take the "
+        "parameter(s) scale: dropped (set them again with --set)"
+    ]
+    assert build_pipeline(raw, registry).nodes["em"].params.step.plugin == "toy-fail"
+    raw = em_pipeline({"plugin": "toy-volume"})  # an override set before the change goes the same way
+    warnings = apply_overrides(
+        raw, ["em.step.scale=3", "em.step.plugin=toy-fail"], registry.parameter_names, registry.slot_defaults
+    )
+    assert "scale" in warnings[0] and raw["nodes"]["em"]["params"]["step"] == {"plugin": "toy-fail"}
 
 
 def test_overrides(registry, toy_pipeline_file):

@@ -153,15 +153,24 @@ def parse_value(text: str) -> Any:
         return text
 
 
-def apply_overrides(
-    raw: dict[str, Any], overrides: list[str], accepts: Callable[[str, str], set[str] | None] | None = None
-) -> list[str]:
-    """Apply ``node.param=value`` / ``node.plugin=variant`` / ``node.inputs.port=src.port`` (an
-    empty ``src.port`` drops the wire) / ``pipeline.seed=N`` in place.
+#: ``slots(kind, plugin)``: per slot of a variant, the slot's kind and default table (``Registry.slot_defaults``).
+SlotDefaults = Callable[[str, str], dict[str, tuple[str, dict[str, Any]]] | None]
 
-    accepts(kind, plugin): the parameter names a variant takes (None if unknown). When a node's
-    variant changes, its file parameters that the new variant does not take are dropped, with a
-    warning; without ``accepts`` all of them are. Returns the warnings.
+
+def apply_overrides(
+    raw: dict[str, Any],
+    overrides: list[str],
+    accepts: Callable[[str, str], set[str] | None] | None = None,
+    slots: SlotDefaults | None = None,
+) -> list[str]:
+    """Apply ``node.param=value`` / ``node.plugin=variant`` / ``node.slot.plugin=variant`` /
+    ``node.inputs.port=src.port`` (an empty ``src.port`` drops the wire) / ``pipeline.seed=N`` in place.
+
+    accepts(kind, plugin): the parameter names a variant takes (None if unknown). One rule for a
+    node's variant and a slot's: when it changes, the parameters set for the old variant (a node's
+    file parameters; a slot's file parameters and the slot's defaults, known through ``slots``)
+    that the new variant takes are kept and the others dropped, with a warning; without
+    ``accepts`` all of them are dropped. Returns the warnings.
     """
     warnings = []
     nodes = raw.setdefault("nodes", {})
@@ -183,13 +192,12 @@ def apply_overrides(
         if rest == ["plugin"]:
             if node.get("plugin") != value and node.get("params"):
                 known = accepts(node.get("kind", ""), str(value)) if accepts else None
-                dropped = [k for k in node["params"] if known is None or k not in known]
+                node["params"], dropped = _kept(node["params"], known)
                 if dropped:
                     warnings.append(
                         f"node {node_name!r}: variant changed to {value!r}, which does not take the file "
-                        f"parameter(s) {', '.join(dropped)}: dropped (set them again with --set)"
+                        f"parameter(s) {', '.join(dropped)}: {DROPPED}"
                     )
-                node["params"] = {k: v for k, v in node["params"].items() if k not in dropped}
             node["plugin"] = value
         elif rest[0] == "inputs" and len(rest) == 2:
             if text.strip():
@@ -198,6 +206,8 @@ def apply_overrides(
                 node.get("inputs", {}).pop(rest[1], None)
         elif rest == ["kind"]:
             raise PipelineError(f"--set {item!r}: a node's kind cannot be changed")
+        elif rest[-1] == "plugin":
+            warnings += _switch_slot(node, node_name, rest[:-1], value, item, accepts, slots)
         else:
             target = node.setdefault("params", {})
             for part in rest[:-1]:
@@ -206,6 +216,60 @@ def apply_overrides(
                     raise PipelineError(f"--set {item!r}: {part!r} is not a table of parameters")
             target[rest[-1]] = value
     return warnings
+
+
+DROPPED = "dropped (set them again with --set)"
+
+
+def _kept(params: dict[str, Any], known: set[str] | None) -> tuple[dict[str, Any], list[str]]:
+    """``params`` without those a new variant does not take (``known``: its parameter names, None:
+    not known, so none of them), and the names dropped."""
+    dropped = [k for k in params if known is None or k not in known]
+    return {k: v for k, v in params.items() if k not in dropped}, dropped
+
+
+def _switch_slot(
+    node: dict[str, Any],
+    node_name: str,
+    path: list[str],
+    value: Any,
+    item: str,
+    accepts: Callable[[str, str], set[str] | None] | None,
+    slots: SlotDefaults | None,
+) -> list[str]:
+    """Set the plugin of the slot at ``path`` (slot fields from the node down) to ``value`` by the
+    node's rule (``apply_overrides``): the slot's table as validation would see it (its defaults
+    under the file's and earlier overrides' values) keeps what the new variant takes."""
+    kind, plugin = str(node.get("kind", "")), node.get("plugin")
+    table = node.setdefault("params", {})
+    seen: dict[str, Any] = table  # the table with its defaults merged in, level by level
+    defaults: set[str] = set()
+    for name in path:
+        known_slots = slots(kind, str(plugin)) if slots and plugin is not None else None
+        slot = (known_slots or {}).get(name)
+        given = table.setdefault(name, {})
+        if not isinstance(given, dict):
+            raise PipelineError(f"--set {item!r}: {name!r} is not a table of parameters")
+        inner = seen.get(name)
+        inner = inner if isinstance(inner, dict) else {}
+        seen = _refined(slot[1], inner) if slot else inner
+        defaults = set(seen) - set(given)
+        kind, plugin, table = (slot[0] if slot else ""), seen.get("plugin"), given
+    if plugin is None or plugin == value:  # not a change (or the old variant is not known): just set it
+        table["plugin"] = value
+        return []
+    known = accepts(kind, str(value)) if accepts and kind else None
+    kept, dropped = _kept({k: v for k, v in seen.items() if k != "plugin"}, known)
+    table.clear()
+    table.update({"plugin": value, **kept})
+    if not dropped:
+        return []
+    named = [f"{k} (the slot's default)" if k in defaults else k for k in dropped]
+    where = ".".join(path)
+    return [
+        f"node {node_name!r} slot {where!r}: variant changed from {plugin!r} to {value!r}, which does not take "
+        f"the parameter(s) {', '.join(named)}: {DROPPED}"
+    ]
 
 
 def replace_source(raw: dict[str, Any], data_dir: Path, registry: Registry | None = None) -> str:
@@ -390,5 +454,5 @@ def load_pipeline(
     warnings = []
     if data_dir is not None:
         replace_source(raw, Path(data_dir), registry)
-    warnings += apply_overrides(raw, list(overrides), registry.parameter_names)
+    warnings += apply_overrides(raw, list(overrides), registry.parameter_names, registry.slot_defaults)
     return build_pipeline(raw, registry, str(path)), warnings

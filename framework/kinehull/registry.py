@@ -21,7 +21,7 @@ from typing import Any
 import pluggy
 
 from kinehull import hookspec
-from kinehull.stage import Stage
+from kinehull.stage import Slot, Stage
 
 
 class RegistryError(ValueError):
@@ -186,6 +186,20 @@ class Registry:
         """The parameter names of variant ``kind/name``, or None if it is not registered."""
         found = self._stages.get((kind, name))
         return None if found is None else set(found[0].Params.model_fields)
+
+    def slot_defaults(self, kind: str, name: str) -> dict[str, tuple[str, dict[str, Any]]] | None:
+        """Per slot of variant ``kind/name``: the slot's kind and its default table (``{"plugin":
+        ..., <its parameters>}``, empty when the slot has no default); None if it is not registered."""
+        found = self._stages.get((kind, name))
+        if found is None:
+            return None
+        stage = found[0]
+        out = {}
+        for field_name, slot_kind in stage.slots.items():
+            default = stage.Params.model_fields[field_name].default
+            table = {"plugin": default.plugin, **default.params} if isinstance(default, Slot) else {}
+            out[field_name] = (slot_kind, table)
+        return out
 
     def names(self, kind: str) -> list[str]:
         return sorted(n for k, n in self._stages if k == kind)

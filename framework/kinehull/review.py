@@ -183,7 +183,7 @@ def replay(
     if start not in raw.get("nodes", {}):
         raise PipelineError(f"replay --from {start!r}: no such node (nodes: {', '.join(raw.get('nodes', {}))})")
     raw = copy.deepcopy(raw)
-    warnings = apply_overrides(raw, list(overrides), registry.parameter_names)
+    warnings = apply_overrides(raw, list(overrides), registry.parameter_names, registry.slot_defaults)
     pipeline = build_pipeline(raw, registry, f"{run_dir}/pipeline.toml")
     rerun_nodes = set(pipeline.downstream(start))
     # An override of an upstream node must take effect, not be silently replaced by the recording.
