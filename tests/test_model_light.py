@@ -18,8 +18,10 @@ from kinehull.registry import Registry
 from kinehull.stage import Context
 from kinehull_plugins.model.from_file import FromFileParams, ModelFromFile
 from kinehull_plugins.model.truth import true_body_model
+from kinehull_plugins.sources.easymocap import read_ground_truth
 from kinehull_plugins.sources.studio import StudioParams, studio_outputs
 from kinehull_plugins.studio.body import ArticulatedHuman
+from kinehull_plugins.studio.capture import StudioCapture, write_dataset
 from kinehull_plugins.studio.texture import Light, light_name
 from kinehull_plugins.studio.truth import recorded_light
 
@@ -62,6 +64,15 @@ def test_an_older_model_json_without_the_light_still_loads(model: BodyModel, tmp
     old = read_model(json_path)
     assert old.light == UNKNOWN_LIGHT and old.n_cameras == 0
     np.testing.assert_array_equal(np.concatenate(old.points), np.concatenate(model.points))
+
+
+def test_a_capture_on_disk_records_its_light(tmp_path: Path) -> None:
+    spec = StudioParams(motion="exercise:left_knee", frames=1, width=32, height=24, light="none").spec()
+    write_dataset(StudioCapture(spec), tmp_path / "clip")
+    assert recorded_light(read_ground_truth(tmp_path / "clip")) == "none"
+    spec = dataclasses.replace(spec, light=Light(ambient=0.5))  # JSON gives its direction back as a list
+    write_dataset(StudioCapture(spec), tmp_path / "dim")
+    assert recorded_light(read_ground_truth(tmp_path / "dim")) == light_name(Light(ambient=0.5))
 
 
 def test_a_studio_capture_records_its_light() -> None:
