@@ -173,7 +173,7 @@ class BodyModel(Artifact):
         return (
             f"{len(n)} parts, {len(self.tree.joint_names)} joints ({hinges} hinges), {int(n.sum())} surface points "
             f"(fewest {int(n.min())} in {self.part_names[int(n.argmin())]}), worst joint residual "
-            f"{self.joint_residuals_mm.max(initial=0):.1f} mm"
+            f"{self.joint_residuals_mm.max(initial=0):.1f} mm, colours seen under light {self.light!r}"
         )
 
     def check(self) -> list[str]:
