@@ -11,16 +11,18 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from kinehull.artifacts import BodyModel, GroundTruth, read_model, write_model
+from kinehull.artifacts import Acquisition, BodyModel, Capture, GroundTruth, read_model, write_model
 from kinehull.artifacts.body_model import UNKNOWN_LIGHT
 from kinehull.pipeline import load_pipeline
 from kinehull.registry import Registry
 from kinehull.stage import Context
 from kinehull_plugins.model.from_file import FromFileParams, ModelFromFile
+from kinehull_plugins.model.plugin import FromExercises, FromExercisesParams
 from kinehull_plugins.model.truth import true_body_model
 from kinehull_plugins.sources.easymocap import read_ground_truth
 from kinehull_plugins.sources.studio import StudioParams, studio_outputs
-from kinehull_plugins.studio.body import ArticulatedHuman
+from kinehull_plugins.studio.acquisition import REFERENCE
+from kinehull_plugins.studio.body import JOINT_NAMES, ArticulatedHuman
 from kinehull_plugins.studio.capture import StudioCapture, write_dataset
 from kinehull_plugins.studio.texture import Light, light_name
 from kinehull_plugins.studio.truth import recorded_light
@@ -107,3 +109,26 @@ def test_mocap_checks_the_clips_light_against_the_model(registry: Registry) -> N
     assert pipeline.order.index("model") < pipeline.order.index("track")
     on_disk, _ = load_pipeline(MOCAP, registry, data_dir=Path("CLIP"))
     assert on_disk.nodes["model"].inputs == {"ground_truth": ("source", "ground_truth")}
+
+
+def test_the_builder_warns_of_exercises_lit_otherwise_than_the_reference(tmp_path: Path) -> None:
+    def capture(name: str, light: str) -> Capture:
+        motion = "turntable" if name == REFERENCE else f"exercise:{name}"
+        params = StudioParams(motion=motion, frames=1, width=32, height=24, light=light)  # type: ignore[arg-type]
+        return Capture(name, *studio_outputs(params.spec()))
+
+    class Stop(Exception):
+        pass
+
+    def no_stage(kind: str, slot: object) -> None:
+        raise Stop  # the light is checked before any sub-stage runs
+
+    names = (REFERENCE, *JOINT_NAMES)
+    for lights, warned in (({}, False), ({"left_knee": "lambert"}, True)):
+        acquisition = Acquisition(tuple(capture(n, lights.get(n, "none")) for n in names))
+        ctx = Context("model", tmp_path, None, lambda *a: None, None, no_stage)  # type: ignore[arg-type]
+        with pytest.raises(Stop):
+            FromExercises(FromExercisesParams()).run(ctx, acquisition)
+        assert bool(ctx.warnings) == warned, ctx.warnings
+        if warned:
+            assert "lit 'none', but not left_knee ('lambert')" in ctx.warnings[0]

@@ -117,6 +117,15 @@ class FromExercises(Stage):
         unknown = [j for j in p.root_between if j not in JOINT_NAMES]
         if unknown:
             raise StageError(f"root_between names unknown joint(s) {', '.join(unknown)}")
+        light = recorded_light(acquisition[REFERENCE].ground_truth)
+        # Each exercise is aligned to the reference by colour too: its captures lit otherwise bias that.
+        lit = {c.name: recorded_light(c.ground_truth) for c in acquisition.captures}
+        other = [f"{name} ({lit[name] or UNKNOWN_LIGHT!r})" for name in lit if lit[name] != light]
+        if other:
+            ctx.warn(
+                f"the reference capture is lit {light or UNKNOWN_LIGHT!r}, but not {', '.join(other)}: their "
+                "alignment into the reference compares colours seen under two lights"
+            )
         ref_sequence = acquisition[REFERENCE].sequence
         reference = leading_frames(ref_sequence, 1, REFERENCE)
         ref_points = self._reference_points(ctx, leading_frames(ref_sequence, p.reference_frames, REFERENCE))
@@ -148,8 +157,7 @@ class FromExercises(Stage):
             reference.frame_names[0],
             np.array([exercises[j].residual_mm for j in JOINT_NAMES]),
             len(ref_sequence.rig.cameras),
-            # the reference capture's colours become the model's: the light they were seen under
-            recorded_light(acquisition[REFERENCE].ground_truth) or UNKNOWN_LIGHT,
+            light or UNKNOWN_LIGHT,  # the reference capture's colours become the model's
         )
         seg = Segmentation.for_points(ref_points, [labels], PART_NAMES)
         return {"model": model, "joints": Joints(tuple(joints)), "segmentation": seg, "points": ref_points}
