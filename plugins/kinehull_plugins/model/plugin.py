@@ -25,14 +25,14 @@ from kinehull.artifacts import (
     SurfacePoints,
 )
 from kinehull.artifacts.acquisition import Capture
-from kinehull.geometry.rigid import apply, invert
+from kinehull.artifacts.body_model import UNKNOWN_LIGHT
+from kinehull.geometry.rigid import apply, invert, to_reference
 from kinehull.stage import Context, Params, Port, Slot, Stage, StageError
 from kinehull_plugins.model.assemble import (
     ExerciseResult,
     assemble,
     centre_on_axis,
     flexion_sign,
-    frames_in_still_pose,
     informative_frames,
     pose_subtree,
     subtree_labels,
@@ -41,6 +41,7 @@ from kinehull_plugins.model.assemble import (
 from kinehull_plugins.segmentation.inputs import frames_subset
 from kinehull_plugins.studio.acquisition import REFERENCE
 from kinehull_plugins.studio.body import BODY_SHAPE, HINGE_NAMES, JOINT_CHILD, JOINT_NAMES, JOINT_PARENT, PART_NAMES
+from kinehull_plugins.studio.truth import recorded_light
 
 STILL, MOVING = 0, 1  # the initializer's parts: the dominant (still body) and the other (the limb)
 
@@ -116,6 +117,15 @@ class FromExercises(Stage):
         unknown = [j for j in p.root_between if j not in JOINT_NAMES]
         if unknown:
             raise StageError(f"root_between names unknown joint(s) {', '.join(unknown)}")
+        light = recorded_light(acquisition[REFERENCE].ground_truth)
+        # Each exercise is aligned to the reference by colour too: its captures lit otherwise bias that.
+        lit = {c.name: recorded_light(c.ground_truth) for c in acquisition.captures}
+        other = [f"{name} ({lit[name] or UNKNOWN_LIGHT!r})" for name in lit if lit[name] != light]
+        if other:
+            ctx.warn(
+                f"the reference capture is lit {light or UNKNOWN_LIGHT!r}, but not {', '.join(other)}: their "
+                "alignment into the reference compares colours seen under two lights"
+            )
         ref_sequence = acquisition[REFERENCE].sequence
         reference = leading_frames(ref_sequence, 1, REFERENCE)
         ref_points = self._reference_points(ctx, leading_frames(ref_sequence, p.reference_frames, REFERENCE))
@@ -147,6 +157,7 @@ class FromExercises(Stage):
             reference.frame_names[0],
             np.array([exercises[j].residual_mm for j in JOINT_NAMES]),
             len(ref_sequence.rig.cameras),
+            light or UNKNOWN_LIGHT,  # the reference capture's colours become the model's
         )
         seg = Segmentation.for_points(ref_points, [labels], PART_NAMES)
         return {"model": model, "joints": Joints(tuple(joints)), "segmentation": seg, "points": ref_points}
@@ -222,8 +233,12 @@ class FromExercises(Stage):
         target = ref_points.frames[0]["positions"]
         centre, axis = moved.centre, moved.axis
         if axis is not None and p.hinge_radius_m > 0:
-            # the reference's CSPs and every exercise frame's: at 160x120 the reference alone is too sparse
-            around = apply(G, frames_in_still_pose([f["positions"] for f in points.frames], poses[STILL]))
+            # The reference's CSPs and every exercise frame's: at 160x120 the reference frame alone had
+            # 1 to 6 CSPs near each hinge line, under centre_on_axis's 8. Brought back by the still part's
+            # motion, the whole capture lies in the exercise's reference frame with the moving part
+            # turned about the joint, which for a hinge keeps every point's place along the axis and its
+            # distance from it: what centre_on_axis measures.
+            around = apply(G, to_reference([f["positions"] for f in points.frames], poses[STILL]))
             centre = centre_on_axis(centre, axis, np.concatenate([target, around]), p.hinge_radius_m)
         posed = pose_subtree(moved.moving, candidates, target, centre, p.near_m)
         if axis is not None:
@@ -291,12 +306,11 @@ def merged_into_first(points: SurfacePoints, poses: np.ndarray) -> SurfacePoints
     """One frame (named as the first) of every frame's CSPs moved into the first frame by the rigid
     ``poses`` (F, 4, 4), ``X_t = M_t X_0``; bounding-edge segments move along and stay attached."""
     frames = list(points.frames)
-    back = [invert(M) for M in poses]
     out = {}
     for key in frames[0]:
         out[key] = np.concatenate([f[key] for f in frames])
-    out["positions"] = np.concatenate([apply(B, f["positions"]) for f, B in zip(frames, back)])
-    out["segments"] = np.concatenate([apply(B, f["segments"]) for f, B in zip(frames, back)])
+    out["positions"] = to_reference([f["positions"] for f in frames], poses)
+    out["segments"] = to_reference([f["segments"] for f in frames], poses)  # (N, 2, 3): both ends
     starts = np.cumsum([0] + [len(f["positions"]) for f in frames[:-1]])
     out["segment_ray"] = np.concatenate([f["segment_ray"] + s for f, s in zip(frames, starts)]).astype(np.int32)
     return SurfacePoints((out,), points.frame_names[:1], points.camera_names)
