@@ -349,7 +349,7 @@ def check_model_json(block: dr.Block, session: dr.Session) -> list[str]:
     assert set(real) <= named, f"{block}: model.json also has {set(real) - named}"
     assert set(real["tree"]) <= named and set(real["tree"]["joints"][0]) <= named
     assert real["format"] == "kinehull-body-model" and real["format_version"] == 1
-    assert real["light"] == "none"  # body_model.toml's acquisition is albedo (docs/tracking.md: the model's light)
+    assert real["light"] in ("lambert", "none")  # a studio acquisition records its light (docs/tracking.md)
     assert len(real["dof_names"]) == 22 and len(real["joint_residuals_mm"]) == 8 and len(real["part_points"]) == 9
     with np.load(session.folder / "runs/model/artifacts/model.npz", allow_pickle=False) as npz:
         assert set(npz.files) == {"points", "colors"} and len(npz["points"]) == sum(real["part_points"])
