@@ -12,8 +12,8 @@ temporary per solve). These loops do the same arithmetic once per element.
 faded colour, Eq. 1-2, with its off-image extension and held colour weights) chained on the
 kinematic screws as ``KinematicTree.chain_gradients`` does; ``tests/test_tracker.py`` checks it
 against those two, row for row. Both stay the reference: ``FrameError`` is the aligner's own path.
-``pose_normal`` shares the per-pair rows (``_pair_rows``) and is checked against ``pose_rows``
-through ``lm.robustify``; ``motions_and_screws`` against ``KinematicTree.forward`` and
+``pose_normal`` shares the per-pair rows (one loop, ``_error_terms``) and is checked against
+``pose_rows`` through ``lm.robustify``; ``motions_and_screws`` against ``KinematicTree.forward`` and
 ``chain_operands``. Round 4's profile and figures: docs/tracker_speed.md.
 The lens model is always applied (zero coefficients for a pinhole camera are exact), as in
 ``csp.kernels``: branch-free projection.
@@ -26,49 +26,42 @@ import numpy as np
 
 
 @numba.njit(cache=True, error_model="numpy", inline="always")
-def _bilinear(table, c, u, v, H, W):
-    """Bilinear sample of a (C, H, W) table at (u, v) with the interpolant's d/du, d/dv
-    (``aligner.sampling.bilinear``: clamped, a clamped axis has derivative 0)."""
+def _cell(u, v, H, W):
+    """The bilinear cell of (u, v) in an (H, W) grid (``aligner.sampling.bilinear``: clamped):
+    its corner (x0, y0), the fractions (fx, fy) and whether each axis is inside (a clamped axis
+    has derivative 0)."""
     x = min(max(u, 0.0), W - 1.0)
     y = min(max(v, 0.0), H - 1.0)
     x0 = min(np.int64(x), W - 2)
     y0 = min(np.int64(y), H - 2)
-    fx, fy = x - x0, y - y0
-    v00, v01 = table[c, y0, x0], table[c, y0, x0 + 1]
-    v10, v11 = table[c, y0 + 1, x0], table[c, y0 + 1, x0 + 1]
+    return x0, y0, x - x0, y - y0, (u >= 0) & (u <= W - 1), (v >= 0) & (v <= H - 1)
+
+
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def _interpolate(v00, v01, v10, v11, fx, fy, in_u, in_v):
+    """The bilinear interpolant of a cell's corner values and its d/du, d/dv."""
     d_top, d_bottom = v01 - v00, v11 - v10
     top = v00 + fx * d_top
     bottom = v10 + fx * d_bottom
-    gx = d_top + fy * (d_bottom - d_top) if (u >= 0) & (u <= W - 1) else 0.0
-    gy = bottom - top if (v >= 0) & (v <= H - 1) else 0.0
+    gx = d_top + fy * (d_bottom - d_top) if in_u else 0.0
+    gy = bottom - top if in_v else 0.0
     return top + fy * (bottom - top), gx, gy
 
 
 @numba.njit(cache=True, error_model="numpy", inline="always")
-def _bilinear_rgb(table, c, u, v, H, W, out, grad):
-    """``_bilinear`` of a (C, H, W, 3) table: values into out (3,), derivatives into grad (3, 2)."""
-    x = min(max(u, 0.0), W - 1.0)
-    y = min(max(v, 0.0), H - 1.0)
-    x0 = min(np.int64(x), W - 2)
-    y0 = min(np.int64(y), H - 2)
-    fx, fy = x - x0, y - y0
-    in_u = (u >= 0) & (u <= W - 1)
-    in_v = (v >= 0) & (v <= H - 1)
-    for k in range(3):
-        v00, v01 = table[c, y0, x0, k], table[c, y0, x0 + 1, k]
-        v10, v11 = table[c, y0 + 1, x0, k], table[c, y0 + 1, x0 + 1, k]
-        d_top, d_bottom = v01 - v00, v11 - v10
-        top = v00 + fx * d_top
-        bottom = v10 + fx * d_bottom
-        out[k] = top + fy * (bottom - top)
-        grad[k, 0] = d_top + fy * (d_bottom - d_top) if in_u else 0.0
-        grad[k, 1] = bottom - top if in_v else 0.0
+def _bilinear(table, c, u, v, H, W):
+    """Bilinear sample of a (C, H, W) table at (u, v) with its d/du, d/dv."""
+    x0, y0, fx, fy, in_u, in_v = _cell(u, v, H, W)
+    return _interpolate(
+        table[c, y0, x0], table[c, y0, x0 + 1], table[c, y0 + 1, x0], table[c, y0 + 1, x0 + 1], fx, fy, in_u, in_v
+    )
 
 
 @numba.njit(cache=True, error_model="numpy", inline="always")
-def _project(R, T, K2, pp, dist, c, X, duv):
-    """Pixel (u, v) of world point X (3,) in camera c, front (z > 0), and d u / d X, d v / d X into
-    duv (2, 3) (0 behind the camera, where (u, v) is (0, 0): ``FrameError``'s convention)."""
+def _project(R, T, K2, pp, dist, c, X):
+    """Pixel (u, v) of world point X (3,) in camera c and whether it is in front (z > 0; (0, 0)
+    behind the camera, ``FrameError``'s convention), with what ``_project_derivative`` takes:
+    the normalised (x, y), 1 / z, r² and the radial factor."""
     xc = R[c, 0, 0] * X[0] + R[c, 0, 1] * X[1] + R[c, 0, 2] * X[2] + T[c, 0]
     yc = R[c, 1, 0] * X[0] + R[c, 1, 1] * X[1] + R[c, 1, 2] * X[2] + T[c, 1]
     zc = R[c, 2, 0] * X[0] + R[c, 2, 1] * X[1] + R[c, 2, 2] * X[2] + T[c, 2]
@@ -83,6 +76,15 @@ def _project(R, T, K2, pp, dist, c, X, duv):
     a00, a01, a10, a11 = K2[c, 0, 0], K2[c, 0, 1], K2[c, 1, 0], K2[c, 1, 1]
     u = a00 * xd + a01 * yd + pp[c, 0] if front else 0.0
     v = a10 * xd + a11 * yd + pp[c, 1] if front else 0.0
+    return u, v, front, x, y, inv, r2, rad
+
+
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def _project_derivative(R, K2, dist, c, x, y, inv, r2, rad, front, duv):
+    """d u / d X, d v / d X (2, 3) into duv, from ``_project``'s by-products (0 behind the camera).
+    Apart from the projection: a pair without rows (inside the silhouette, no colour) needs none."""
+    k1, k2, p1, p2, k3 = dist[c, 0], dist[c, 1], dist[c, 2], dist[c, 3], dist[c, 4]
+    a00, a01, a10, a11 = K2[c, 0, 0], K2[c, 0, 1], K2[c, 1, 0], K2[c, 1, 1]
     drad = k1 + r2 * (2 * k2 + 3 * k3 * r2)
     j00 = rad + 2 * x * x * drad + 2 * p1 * y + 6 * p2 * x
     j01 = 2 * x * y * drad + 2 * p1 * x + 2 * p2 * y
@@ -94,56 +96,20 @@ def _project(R, T, K2, pp, dist, c, X, duv):
         ex, ey = j00 * dx + j01 * dy, j01 * dx + j11 * dy
         duv[0, i] = a00 * ex + a01 * ey
         duv[1, i] = a10 * ex + a11 * ey
-    return u, v, front
 
 
 @numba.njit(cache=True, error_model="numpy", inline="always")
-def _chain(X, g, part, rot, lin, moves, J, row):
-    """J[row] = g . dX/dθ: ``(X x g) . rot_k + g . lin_k`` where the DOF moves the part."""
-    ux = X[1] * g[2] - X[2] * g[1]
-    uy = X[2] * g[0] - X[0] * g[2]
-    uz = X[0] * g[1] - X[1] * g[0]
+def _chain(X, rg, q, part, rot, lin, moves, J, row):
+    """J[row] = g . dX/dθ for g = rg[q] (3,): ``(X x g) . rot_k + g . lin_k`` where the DOF moves
+    the part."""
+    g0, g1, g2 = rg[q, 0], rg[q, 1], rg[q, 2]
+    ux = X[1] * g2 - X[2] * g1
+    uy = X[2] * g0 - X[0] * g2
+    uz = X[0] * g1 - X[1] * g0
     for k in range(J.shape[1]):
         J[row, k] = moves[part, k] * (
-            ux * rot[0, k] + uy * rot[1, k] + uz * rot[2, k] + g[0] * lin[0, k] + g[1] * lin[1, k] + g[2] * lin[2, k]
+            ux * rot[0, k] + uy * rot[1, k] + uz * rot[2, k] + g0 * lin[0, k] + g1 * lin[1, k] + g2 * lin[2, k]
         )
-
-
-@numba.njit(cache=True, error_model="numpy", inline="always")
-def _pair_rows(
-    X, c, s, R, T, K2, pp, dist, distance, images, sel_weight, sel_color, sa, tau, compact, duv, col, cgrad, rv, rg
-):
-    """The rows of one (point X (3,), camera c) pair: rv[0] and its d/dX rg[0] (3,) the silhouette
-    row, rv[1:4], rg[1:4] the R, G, B rows of colour pair s (none when s < 0). Returns whether the
-    silhouette row is live (compact: D > 0). duv, col, cgrad: scratch."""
-    H, W = distance.shape[1], distance.shape[2]
-    u, v, front = _project(R, T, K2, pp, dist, c, X, duv)
-    D, gu, gv = _bilinear(distance, c, u, v, H, W)
-    # Beyond the image D grows with the distance to it, its gradient pointing back in.
-    ou = u - min(max(u, 0.0), W - 1.0)
-    ov = v - min(max(v, 0.0), H - 1.0)
-    on = np.sqrt(ou * ou + ov * ov)
-    D += on
-    if not front:
-        D, gu, gv = W + H, 0.0, 0.0
-    elif on > 0:
-        gu += ou / on
-        gv += ov / on
-    rv[0] = sa * D
-    for a in range(3):
-        rg[0, a] = sa * (gu * duv[0, a] + gv * duv[1, a])
-    if s >= 0:
-        _bilinear_rgb(images, c, u, v, H, W, col, cgrad)
-        w = sel_weight[s] * np.exp(-((D / tau) ** 2))
-        fade = -2 * D / tau**2 * w if D > 0 else 0.0  # d w / d D: 0 inside, where D is flat
-        for ch in range(3):
-            diff = col[ch] - sel_color[s, ch]
-            rv[1 + ch] = w * diff
-            eu = w * cgrad[ch, 0] + diff * fade * gu
-            ev = w * cgrad[ch, 1] + diff * fade * gv
-            for a in range(3):
-                rg[1 + ch, a] = eu * duv[0, a] + ev * duv[1, a]
-    return D > 0 or not compact
 
 
 @numba.njit(cache=True, error_model="numpy", inline="always")
@@ -151,6 +117,157 @@ def _place(M, p, X):
     """X (3,) = the motion M (4, 4) applied to the point p (3,)."""
     for a in range(3):
         X[a] = M[a, 0] * p[0] + M[a, 1] * p[1] + M[a, 2] * p[2] + M[a, 3]
+
+
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def robust_terms(r, loss, f):
+    """What a robustified residual (``lm.robustify``: r' = sign(r) f sqrt(ρ(z)), z = (r / f)², with
+    slope d r' / d r) adds to the normal equations: (r'², r' slope, slope²) = (f² ρ, r ρ',
+    ρ'² z / ρ), without the roots and signs of r' and the slope themselves. loss: the index of its
+    name in ``lm.LOSSES`` (0 linear, 1 huber, 2 soft_l1, 3 cauchy, 4 arctan); f: its scale."""
+    if loss == 0:
+        return r * r, r, 1.0
+    z = (r / f) ** 2
+    if loss == 1:
+        rho, drho = (z, 1.0) if z <= 1 else (2 * np.sqrt(z) - 1, 1 / np.sqrt(z))
+    elif loss == 2:
+        rho, drho = 2 * (np.sqrt(1 + z) - 1), 1 / np.sqrt(1 + z)
+    elif loss == 3:
+        rho, drho = np.log1p(z), 1 / (1 + z)
+    else:
+        rho, drho = np.arctan(z), 1 / (1 + z * z)
+    return f * f * rho, r * drho, 1.0 if z < 1e-12 else drho * drho * z / rho
+
+
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def _gather(rv, rg, q, loss, f, G, h):
+    """Adds row q of a pair's rows (value rv[q], d/dX rg[q] (3,)) robustified to a point's
+    G += g gᵀ (the upper triangle of the 3 x 3, row by row, (6,)) and h (3,) += g r'
+    (``robust_terms``); returns r'²."""
+    square, w1, w2 = robust_terms(rv[q], loss, f)
+    g0, g1, g2 = rg[q, 0], rg[q, 1], rg[q, 2]
+    h[0] += g0 * w1
+    h[1] += g1 * w1
+    h[2] += g2 * w1
+    a0, a1, a2 = g0 * w2, g1 * w2, g2 * w2
+    G[0] += a0 * g0
+    G[1] += a0 * g1
+    G[2] += a0 * g2
+    G[3] += a1 * g1
+    G[4] += a1 * g2
+    G[5] += a2 * g2
+    return square
+
+
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def _add_point(X, p, G6, h, rot, lin, moves, M, GM, A, g):
+    """A += Mᵀ G M (upper triangle), g += Mᵀ h for a point X (3,) of part p, G (3, 3) from its
+    upper triangle G6 (6,), M (3, k) = d X / d θ (``rot_k x X + lin_k`` on the DOF that move p, the
+    screws of ``_chain``). M, GM (3, k): scratch."""
+    k = rot.shape[1]
+    for j in range(k):
+        m = moves[p, j]
+        M[0, j] = m * (rot[1, j] * X[2] - rot[2, j] * X[1] + lin[0, j])
+        M[1, j] = m * (rot[2, j] * X[0] - rot[0, j] * X[2] + lin[1, j])
+        M[2, j] = m * (rot[0, j] * X[1] - rot[1, j] * X[0] + lin[2, j])
+    for j in range(k):
+        GM[0, j] = G6[0] * M[0, j] + G6[1] * M[1, j] + G6[2] * M[2, j]
+        GM[1, j] = G6[1] * M[0, j] + G6[3] * M[1, j] + G6[4] * M[2, j]
+        GM[2, j] = G6[2] * M[0, j] + G6[4] * M[1, j] + G6[5] * M[2, j]
+    for j in range(k):
+        g[j] += M[0, j] * h[0] + M[1, j] * h[1] + M[2, j] * h[2]
+        for q in range(j, k):
+            A[j, q] += M[0, j] * GM[0, q] + M[1, j] * GM[1, q] + M[2, j] * GM[2, q]
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _error_terms(
+    local, part, motions, R, T, K2, pp, dist, distance, images, sel_index, sel_weight, sel_color,
+    sa, tau, compact, derivative, normal, loss, f_scale, rot, lin, moves, r, J, A, g,
+):  # fmt: skip
+    """The loop over (point, camera) pairs behind ``pose_rows`` and ``pose_normal`` (arguments as
+    theirs). Per pair: rv[0] and its d/dX rg[0] (3,) the silhouette row, rv[1:4], rg[1:4] the
+    R, G, B rows of its colour pair s (none when s < 0), rg only with ``derivative``. Then either
+    (``normal``) the rows robustified are summed into A (k, k, upper triangle) and g (k,), and the
+    robust cost is returned; or they are written to r (N*C + 3V,) (the live silhouette rows from 0,
+    colour pair s's at N*C + 3s) and, with ``derivative``, J (same rows, k), and the count of live
+    silhouette rows is returned.
+
+    One loop written once, not a per-pair function that both inline: numba's inlined call with
+    this many array arguments kept their reference counts in the loop (2.2x the time per pair).
+    A pair with no rows (inside the silhouette, no colour) costs its projection and one sample.
+    """
+    N, C = local.shape[0], R.shape[0]
+    H, W = distance.shape[1], distance.shape[2]
+    cap = N * C
+    duv, rv, rg = np.zeros((2, 3)), np.empty(4), np.empty((4, 3))
+    X, h, G6 = np.empty(3), np.empty(3), np.empty(6)
+    M, GM = np.empty((3, rot.shape[1])), np.empty((3, rot.shape[1]))
+    cost, L = 0.0, 0
+    for i in range(N):
+        _place(motions[part[i]], local[i], X)
+        G6[:] = 0.0
+        h[:] = 0.0
+        for c in range(C):
+            s = sel_index[i * C + c]
+            u, v, front, x, y, inv, r2, rad = _project(R, T, K2, pp, dist, c, X)
+            x0, y0, fx, fy, in_u, in_v = _cell(u, v, H, W)
+            D, gu, gv = _interpolate(
+                distance[c, y0, x0], distance[c, y0, x0 + 1], distance[c, y0 + 1, x0], distance[c, y0 + 1, x0 + 1],
+                fx, fy, in_u, in_v,
+            )  # fmt: skip
+            # Beyond the image D grows with the distance to it, its gradient pointing back in.
+            ou = u - min(max(u, 0.0), W - 1.0)
+            ov = v - min(max(v, 0.0), H - 1.0)
+            on = np.sqrt(ou * ou + ov * ov)
+            D += on
+            if not front:
+                D, gu, gv = W + H, 0.0, 0.0
+            elif on > 0:
+                gu += ou / on
+                gv += ov / on
+            live = D > 0 or not compact
+            if not live and s < 0:
+                continue
+            if derivative:
+                _project_derivative(R, K2, dist, c, x, y, inv, r2, rad, front, duv)
+            rv[0] = sa * D
+            for a in range(3):
+                rg[0, a] = sa * (gu * duv[0, a] + gv * duv[1, a])
+            if s >= 0:
+                w = sel_weight[s] * np.exp(-((D / tau) ** 2))
+                fade = -2 * D / tau**2 * w if D > 0 else 0.0  # d w / d D: 0 inside, where D is flat
+                for ch in range(3):
+                    col, cu, cv = _interpolate(
+                        images[c, y0, x0, ch], images[c, y0, x0 + 1, ch], images[c, y0 + 1, x0, ch],
+                        images[c, y0 + 1, x0 + 1, ch], fx, fy, in_u, in_v,
+                    )  # fmt: skip
+                    diff = col - sel_color[s, ch]
+                    rv[1 + ch] = w * diff
+                    eu = w * cu + diff * fade * gu
+                    ev = w * cv + diff * fade * gv
+                    for a in range(3):
+                        rg[1 + ch, a] = eu * duv[0, a] + ev * duv[1, a]
+            if normal:
+                if live:
+                    cost += _gather(rv, rg, 0, loss, f_scale, G6, h)
+                if s >= 0:
+                    for q in range(1, 4):
+                        cost += _gather(rv, rg, q, loss, f_scale, G6, h)
+                continue
+            if live:
+                r[L] = rv[0]
+                if derivative:
+                    _chain(X, rg, 0, part[i], rot, lin, moves, J, L)
+                L += 1
+            if s >= 0:
+                for q in range(3):
+                    r[cap + 3 * s + q] = rv[1 + q]
+                    if derivative:
+                        _chain(X, rg, 1 + q, part[i], rot, lin, moves, J, cap + 3 * s + q)
+        if normal:
+            _add_point(X, part[i], G6, h, rot, lin, moves, M, GM, A, g)
+    return cost if normal else float(L)
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -171,54 +288,15 @@ def pose_rows(
     pairs in (point, camera) order, then R, G, B rows of each colour pair in sel order, as
     ``FrameError.residuals``.
     """
-    N, C = local.shape[0], R.shape[0]
-    V = sel_weight.shape[0]
-    k = rot.shape[1] if jacobian else 0
-    cap = N * C
-    r = np.empty(cap + 3 * V)
-    J = np.empty((cap + 3 * V, k))
-    duv, col, cgrad = np.empty((2, 3)), np.empty(3), np.empty((3, 2))
-    rv, rg = np.empty(4), np.empty((4, 3))
-    X = np.empty(3)
-    L = 0
-    for i in range(N):
-        _place(motions[part[i]], local[i], X)
-        for c in range(C):
-            s = sel_index[i * C + c]
-            live = _pair_rows(
-                X,
-                c,
-                s,
-                R,
-                T,
-                K2,
-                pp,
-                dist,
-                distance,
-                images,
-                sel_weight,
-                sel_color,
-                sa,
-                tau,
-                compact,
-                duv,
-                col,
-                cgrad,
-                rv,
-                rg,
-            )
-            if live:
-                r[L] = rv[0]
-                if jacobian:
-                    _chain(X, rg[0], part[i], rot, lin, moves, J, L)
-                L += 1
-            if s < 0:
-                continue
-            for ch in range(3):
-                row = cap + 3 * s + ch
-                r[row] = rv[1 + ch]
-                if jacobian:
-                    _chain(X, rg[1 + ch], part[i], rot, lin, moves, J, row)
+    V, k = sel_weight.shape[0], rot.shape[1] if jacobian else 0
+    cap = local.shape[0] * R.shape[0]
+    r, J = np.empty(cap + 3 * V), np.empty((cap + 3 * V, k))
+    no = np.empty(0)
+    n_live = _error_terms(
+        local, part, motions, R, T, K2, pp, dist, distance, images, sel_index, sel_weight, sel_color,
+        sa, tau, compact, jacobian, False, 0, 1.0, rot, lin, moves, r, J, no.reshape(0, 0), no,
+    )  # fmt: skip
+    L = int(n_live)
     # The colour rows were written after the room for every silhouette row: close the gap.
     for row in range(3 * V):
         r[L + row] = r[cap + row]
@@ -227,105 +305,27 @@ def pose_rows(
     return r[: L + 3 * V], J[: L + 3 * V]
 
 
-@numba.njit(cache=True, error_model="numpy", inline="always")
-def robust_row(r, loss, f):
-    """``lm.robustify`` of one residual: (r_new, d r_new / d r). loss: the index of its name in
-    ``lm.LOSSES`` (0 linear, 1 huber, 2 soft_l1, 3 cauchy, 4 arctan); f: its scale."""
-    if loss == 0:
-        return r, 1.0
-    z = (r / f) ** 2
-    if loss == 1:
-        rho, drho = (z, 1.0) if z <= 1 else (2 * np.sqrt(z) - 1, 1 / np.sqrt(z))
-    elif loss == 2:
-        rho, drho = 2 * (np.sqrt(1 + z) - 1), 1 / np.sqrt(1 + z)
-    elif loss == 3:
-        rho, drho = np.log1p(z), 1 / (1 + z)
-    else:
-        rho, drho = np.arctan(z), 1 / (1 + z * z)
-    s = np.sqrt(rho)
-    slope = 1.0 if z < 1e-12 else drho * abs(r) / (f * s)
-    return np.sign(r) * f * s, slope
-
-
-@numba.njit(cache=True, error_model="numpy", inline="always")
-def _gather(value, grad, loss, f, G, h):
-    """Adds one row (value, d/dX grad (3,)) robustified to a point's G (3, 3) += g gᵀ and
-    h (3,) += g r (``robust_row``); returns the robust row's square."""
-    rn, slope = robust_row(value, loss, f)
-    for a in range(3):
-        ga = slope * grad[a]
-        h[a] += ga * rn
-        for b in range(3):
-            G[a, b] += ga * slope * grad[b]
-    return rn * rn
-
-
 @numba.njit(cache=True, error_model="numpy")
 def pose_normal(
     local, part, motions, R, T, K2, pp, dist, distance, images, sel_index, sel_weight, sel_color,
     sa, tau, compact, loss, f_scale, rot, lin, moves,
 ):  # fmt: skip
     """The robust cost of ``pose_rows``' rows and its normal equations, without J:
-    returns cost = sum r'^2, A = J'ᵀJ' (k, k) and g = J'ᵀr' (k,), r' = ``robust_row(r)``.
+    returns cost = sum r'^2, A = J'ᵀJ' (k, k) and g = J'ᵀr' (k,), r' the robust rows
+    (``robust_terms``).
 
     Why: the LM needs only these, and J (m, k) is a pass over m x k values to write, rescale and
     multiply. Per point, its rows' robust d/dX outer products are summed into G (3, 3) and h (3,)
-    first; the point's d X / d θ (3, k) (``rot_k x X + lin_k`` on the DOF that move its part, the
-    screws of ``_chain``) then enters once: A += Mᵀ G M, g += Mᵀ h. Arguments as ``pose_rows``;
-    loss, f_scale as ``robust_row``.
+    first; the point's d X / d θ (3, k) then enters once: A += Mᵀ G M, g += Mᵀ h (``_add_point``).
+    Arguments as ``pose_rows``; loss, f_scale as ``robust_terms``.
     """
-    N, C = local.shape[0], R.shape[0]
     k = rot.shape[1]
     A, g = np.zeros((k, k)), np.zeros(k)
-    duv, col, cgrad = np.empty((2, 3)), np.empty(3), np.empty((3, 2))
-    rv, rg = np.empty(4), np.empty((4, 3))
-    X, h, G, M, GM = np.empty(3), np.empty(3), np.empty((3, 3)), np.empty((3, k)), np.empty((3, k))
-    cost = 0.0
-    for i in range(N):
-        _place(motions[part[i]], local[i], X)
-        G[:] = 0.0
-        h[:] = 0.0
-        for c in range(C):
-            s = sel_index[i * C + c]
-            if _pair_rows(
-                X,
-                c,
-                s,
-                R,
-                T,
-                K2,
-                pp,
-                dist,
-                distance,
-                images,
-                sel_weight,
-                sel_color,
-                sa,
-                tau,
-                compact,
-                duv,
-                col,
-                cgrad,
-                rv,
-                rg,
-            ):
-                cost += _gather(rv[0], rg[0], loss, f_scale, G, h)
-            if s >= 0:
-                for ch in range(1, 4):
-                    cost += _gather(rv[ch], rg[ch], loss, f_scale, G, h)
-        p = part[i]
-        for j in range(k):
-            m = moves[p, j]
-            M[0, j] = m * (rot[1, j] * X[2] - rot[2, j] * X[1] + lin[0, j])
-            M[1, j] = m * (rot[2, j] * X[0] - rot[0, j] * X[2] + lin[1, j])
-            M[2, j] = m * (rot[0, j] * X[1] - rot[1, j] * X[0] + lin[2, j])
-        for a in range(3):
-            for j in range(k):
-                GM[a, j] = G[a, 0] * M[0, j] + G[a, 1] * M[1, j] + G[a, 2] * M[2, j]
-        for j in range(k):
-            g[j] += M[0, j] * h[0] + M[1, j] * h[1] + M[2, j] * h[2]
-            for q in range(j, k):
-                A[j, q] += M[0, j] * GM[0, q] + M[1, j] * GM[1, q] + M[2, j] * GM[2, q]
+    no = np.empty(0)
+    cost = _error_terms(
+        local, part, motions, R, T, K2, pp, dist, distance, images, sel_index, sel_weight, sel_color,
+        sa, tau, compact, True, True, loss, f_scale, rot, lin, moves, no, no.reshape(0, 0), A, g,
+    )  # fmt: skip
     for j in range(k):
         for q in range(j):
             A[j, q] = A[q, j]
@@ -388,7 +388,6 @@ def colour_weights(local, normals, part, motions, centres, R, T, K2, pp, dist, i
     out = np.zeros((N, C))
     X = np.empty(3)
     n = np.empty(3)
-    duv = np.empty((2, 3))
     for i in range(N):
         M = motions[part[i]]
         _place(M, local[i], X)
@@ -401,7 +400,7 @@ def colour_weights(local, normals, part, motions, centres, R, T, K2, pp, dist, i
                 continue
             if radii.shape[0] and _hidden(X, centres[c], part[i], ends, radii):
                 continue
-            u, v, front = _project(R, T, K2, pp, dist, c, X, duv)
+            u, v, front = _project(R, T, K2, pp, dist, c, X)[:3]
             d_in = _bilinear(inside, c, u, v, H, W)[0]
             out[i, c] = 1.0 - np.exp(-((d_in / tau) ** 2)) if front else 0.0
     return out
