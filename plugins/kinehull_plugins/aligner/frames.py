@@ -10,6 +10,7 @@ import numpy as np
 
 from kinehull.geometry.camera import Camera
 from kinehull_plugins.hull.carving import silhouette_distance
+from kinehull_plugins.hull.silhouette import inside_distance
 
 from .projection import CameraArrays
 
@@ -71,7 +72,7 @@ class FrameImages:
         tables = np.empty((2, C, H, W), np.float32)
         for j, m in enumerate(masks):
             tables[0, j] = silhouette_distance(m)
-            tables[1, j] = silhouette_distance(~m)
+            tables[1, j] = inside_distance(m)  # on the silhouette's box: it is 0 beyond
         tables -= 0.5
         np.maximum(tables, 0.0, out=tables)
         dist, inside = tables[0], tables[1]

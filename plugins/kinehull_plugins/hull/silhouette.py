@@ -52,3 +52,20 @@ def silhouette_distance(mask: np.ndarray) -> np.ndarray:
     np.multiply(d, d, out=d)
     np.rint(d, out=d)
     return np.sqrt(d, out=d)
+
+
+def inside_distance(mask: np.ndarray) -> np.ndarray:
+    """(H, W) float32 distance in pixels from each silhouette pixel to the nearest background pixel
+    (0 outside): ``silhouette_distance(~mask)``, computed on the silhouette's bounding box grown by
+    one pixel only. Exact: every pixel beyond that box is background, and for a pixel inside it the
+    nearest background pixel clamped to the box is background too and no farther. A subject fills
+    a few percent of a studio image, so this is most of a frame's second distance transform saved.
+    Deterministic as ``silhouette_distance`` is (its rounding), whatever the box."""
+    out = np.zeros(mask.shape, np.float32)
+    rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
+    if len(rows) == 0:
+        return out
+    r0, r1 = max(rows[0] - 1, 0), min(rows[-1] + 2, mask.shape[0])
+    c0, c1 = max(cols[0] - 1, 0), min(cols[-1] + 2, mask.shape[1])
+    out[r0:r1, c0:c1] = silhouette_distance(~mask[r0:r1, c0:c1])
+    return out

@@ -193,8 +193,9 @@ def _error_terms(
     colour pair s's at N*C + 3s) and, with ``derivative``, J (same rows, k), and the count of live
     silhouette rows is returned.
 
-    One loop written once, not a per-pair function that both inline: numba's inlined call with
-    this many array arguments kept their reference counts in the loop (2.2x the time per pair).
+    One loop written once, not a per-pair function that both inline: the same body as an inlined
+    call with its 13 array arguments took 2.2x the time per pair (measured; likely the arguments'
+    reference counting, which numba then leaves in the loop).
     A pair with no rows (inside the silhouette, no colour) costs its projection and one sample.
     """
     N, C = local.shape[0], R.shape[0]
