@@ -333,21 +333,43 @@ def pose_normal(
     return cost, A, g
 
 
+@numba.njit(cache=True, error_model="numpy")
+def _capsule_spheres(ends, radii):
+    """Each capsule's bounding sphere: centres (P, 3), squared radii (P,) (half its axis plus its
+    radius), widened by 1e-6 so that rounding never lets the sphere test reject what the exact test
+    of ``_hidden`` would keep."""
+    mids = 0.5 * (ends[:, 0] + ends[:, 1])
+    reach = np.empty(ends.shape[0])
+    for p in range(ends.shape[0]):
+        half = 0.5 * np.sqrt(((ends[p, 1] - ends[p, 0]) ** 2).sum())
+        reach[p] = (half + radii[p]) ** 2 * (1 + 1e-6) + 1e-12
+    return mids, reach
+
+
 @numba.njit(cache=True, error_model="numpy", inline="always")
-def _hidden(X, Cc, part, ends, radii):
+def _hidden(X, Cc, part, ends, radii, mids, reach):
     """The segment from X (3,) on part ``part`` to the camera centre Cc (3,) passes through another
     part's capsule (world ends (P, 2, 3), radii (P,)): a closed-form segment-to-segment distance per
     capsule, stopping at the first that hides it (``visibility.hidden_by_parts_reference``, the
-    same formulas)."""
+    same formulas). A capsule whose bounding sphere (``_capsule_spheres``: mids, reach) the segment
+    misses is skipped first: most are far from a point's line of sight, and the sphere test is a
+    quarter of the exact one (whose gap is a distance between points of the two segments, so it
+    can only exceed the sphere's)."""
+    ux, uy, uz = Cc[0] - X[0], Cc[1] - X[1], Cc[2] - X[2]
+    a = ux * ux + uy * uy + uz * uz
     for p in range(ends.shape[0]):
         if p == part:
             continue  # a part does not hide itself (the facing rule covers that)
-        a = b = c = d = e = 0.0
+        wx, wy, wz = mids[p, 0] - X[0], mids[p, 1] - X[1], mids[p, 2] - X[2]
+        t = min(max((wx * ux + wy * uy + wz * uz) / a, 0.0), 1.0) if a > 1e-12 else 0.0
+        qx, qy, qz = wx - t * ux, wy - t * uy, wz - t * uz
+        if qx * qx + qy * qy + qz * qz > reach[p]:
+            continue
+        b = c = d = e = 0.0
         for x in range(3):
             u = Cc[x] - X[x]
             v = ends[p, 1, x] - ends[p, 0, x]
             w = X[x] - ends[p, 0, x]
-            a += u * u
             b += u * v
             c += v * v
             d += u * w
@@ -372,8 +394,9 @@ def _hidden(X, Cc, part, ends, radii):
 def hidden_by_parts(points, part, cameras, ends, radii):
     """(K,) bool: ``_hidden`` for K (point (K, 3) of part ``part`` (K,), camera centre (K, 3)) pairs."""
     out = np.zeros(points.shape[0], np.bool_)
+    mids, reach = _capsule_spheres(ends, radii)
     for i in range(points.shape[0]):
-        out[i] = _hidden(points[i], cameras[i], part[i], ends, radii)
+        out[i] = _hidden(points[i], cameras[i], part[i], ends, radii, mids, reach)
     return out
 
 
@@ -389,6 +412,7 @@ def colour_weights(local, normals, part, motions, centres, R, T, K2, pp, dist, i
     out = np.zeros((N, C))
     X = np.empty(3)
     n = np.empty(3)
+    mids, reach = _capsule_spheres(ends, radii)
     for i in range(N):
         M = motions[part[i]]
         _place(M, local[i], X)
@@ -399,7 +423,7 @@ def colour_weights(local, normals, part, motions, centres, R, T, K2, pp, dist, i
             cos = (dx * n[0] + dy * n[1] + dz * n[2]) / max(np.sqrt(dx * dx + dy * dy + dz * dz), 1e-12)
             if not cos > cos_max:
                 continue
-            if radii.shape[0] and _hidden(X, centres[c], part[i], ends, radii):
+            if radii.shape[0] and _hidden(X, centres[c], part[i], ends, radii, mids, reach):
                 continue
             u, v, front = _project(R, T, K2, pp, dist, c, X)[:3]
             d_in = _bilinear(inside, c, u, v, H, W)[0]
