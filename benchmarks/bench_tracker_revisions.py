@@ -1,14 +1,16 @@
 """The tracker of another revision against this tree's, on the same frames, in one run.
 
-    .venv/bin/python benchmarks/bench_tracker_revisions.py --base d57248c
-    .venv/bin/python benchmarks/bench_tracker_revisions.py --base d57248c --width 640 --frames 20
+    .venv/bin/python benchmarks/bench_tracker_revisions.py --base bcde8f1
+    .venv/bin/python benchmarks/bench_tracker_revisions.py --base bcde8f1 --no-recovery
+    .venv/bin/python benchmarks/bench_tracker_revisions.py --base bcde8f1 --width 640 --frames 20
     .venv/bin/python benchmarks/bench_tracker_revisions.py --quick
 
 ``--base``'s ``framework/`` and ``plugins/`` are exported (``git archive``) to a temporary folder
 and put first on the ``PYTHONPATH`` of a child process; this tree runs in another child at the
 same time, clip by clip (``--repeats`` rounds), so both see the same machine load. Each
 child tracks ``bench_tracker``'s capture of the clip (rendered once, by the parent, and shared as
-an ``.npz``) with the default options of its own tree, recovery included, from the true first
+an ``.npz``) with the default options of its own tree, recovery included (``--no-recovery``: off,
+to time the fit apart from recovery's attempts), from the true first
 pose, and reports **CPU** seconds per frame (``time.process_time``, one thread: numba and BLAS
 limited to 1), split into the frame's preparation (``FrameImages``: distance tables, float
 images) and the fit (everything else ``track`` does: the solves, the coarse level, the limb
@@ -51,7 +53,7 @@ def render(name: str, frames: int, width: int, path: Path) -> None:
     np.savez(path, images=np.stack([r[0] for r in rendered]), masks=np.stack([r[1] for r in rendered]))
 
 
-def child(name: str, frames: int, width: int, path: str) -> dict:
+def child(name: str, frames: int, width: int, path: str, recovery: bool = True) -> dict:
     """Track the saved frames with this process's tree (see the module doc); one result dict."""
     import dataclasses
 
@@ -61,7 +63,8 @@ def child(name: str, frames: int, width: int, path: str) -> dict:
     from kinehull_plugins.studio.capture import StudioCapture
     from kinehull_plugins.tracker.accuracy import limb_offsets_m
     from kinehull_plugins.tracker.model import studio_model
-    from kinehull_plugins.tracker.track import track
+    from kinehull_plugins.tracker.recovery import RecoveryOptions
+    from kinehull_plugins.tracker.track import TrackOptions, track
 
     clip, start, sfps = next(c for c in CLIPS if c[0].removesuffix(".bvh") == name)
     cap = StudioCapture(dataclasses.replace(capture(clip, start, sfps, 1, width)[0].spec, frames=frames))
@@ -82,10 +85,11 @@ def child(name: str, frames: int, width: int, path: str) -> dict:
             prep[0] += time.process_time() - t0
             return out
 
-    track(model, [Frames()[k] for k in range(2)], cap.poses[0])  # numba caches
+    options = TrackOptions(recovery=RecoveryOptions(enabled=recovery))
+    track(model, [Frames()[k] for k in range(2)], cap.poses[0], options)  # numba caches
     prep[0] = 0.0
     t0 = time.process_time()
-    res = track(model, Frames(), cap.poses[0])
+    res = track(model, Frames(), cap.poses[0], options)
     total = (time.process_time() - t0) / frames
     _, off = limb_offsets_m(model.tree, res.poses, cap.subject.tree, cap.poses, model.tips())
     return {
@@ -100,9 +104,12 @@ def child(name: str, frames: int, width: int, path: str) -> dict:
     }
 
 
-def run(base: str, clips: list[str], frames: int, width: int, repeats: int, tree_dir: Path = ROOT) -> list[dict]:
+def run(
+    base: str, clips: list[str], frames: int, width: int, repeats: int, tree_dir: Path = ROOT, recovery: bool = True
+) -> list[dict]:
     """One row per clip, tree and repeat (see the module doc); tree_dir: "this tree" (a folder
-    with framework/, plugins/, benchmarks/: a copy lets the working tree change meanwhile)."""
+    with framework/, plugins/, benchmarks/: a copy lets the working tree change meanwhile);
+    recovery: lost-limb recovery on."""
     env = {**os.environ, "NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
     out = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -132,6 +139,7 @@ def run(base: str, clips: list[str], frames: int, width: int, repeats: int, tree
                     str(frames),
                     str(width),
                     str(Path(tmp) / f"{name}.npz"),
+                    str(int(recovery)),
                 ]
                 procs = {
                     label: subprocess.Popen(
@@ -158,7 +166,7 @@ def run(base: str, clips: list[str], frames: int, width: int, repeats: int, tree
     return out
 
 
-def timing_rows(table: list[dict], width: int) -> list[dict]:
+def timing_rows(table: list[dict], width: int, recovery: bool = True) -> list[dict]:
     """Per clip: this tree's median CPU s/frame (preparation included) against the base's."""
     rows = []
     for name in dict.fromkeys(r["clip"] for r in table):
@@ -167,7 +175,7 @@ def timing_rows(table: list[dict], width: int) -> list[dict]:
         t, a = float(np.median(mine)), float(np.median([r["s/frame"] for r in base]))
         rows.append(
             {
-                "stage": "tracker/hierarchical (defaults, recovery on)",
+                "stage": f"tracker/hierarchical (defaults, recovery {'on' if recovery else 'off'})",
                 "size": f"{name}, 8x{width}x{width * 3 // 4}, CPU per frame incl. FrameImages",
                 "time_s": t,
                 "anchor": f"the tracker at {base[0]['tree']}",
@@ -180,7 +188,7 @@ def timing_rows(table: list[dict], width: int) -> list[dict]:
 
 def rows(quick: bool) -> list[dict]:
     clips, frames = (["cmu_131_01"], 10) if quick else (list(CLIP_NAMES), 40)
-    return timing_rows(run("d57248c", clips, frames, 320, 1), 320)
+    return timing_rows(run("bcde8f1", clips, frames, 320, 1), 320)
 
 
 def _fmt(v: object) -> str:
@@ -195,26 +203,27 @@ if __name__ == "__main__":
     if sys.argv[1:2] == ["--child"]:
         sys.path.remove(str(HERE))  # this tree's benchmarks/: the child's own come from PYTHONPATH
         name, frames, width, path = sys.argv[2], int(sys.argv[3]), int(sys.argv[4]), sys.argv[5]
-        print(json.dumps(child(name, frames, width, path)))
+        print(json.dumps(child(name, frames, width, path, bool(int(sys.argv[6])))))
         sys.exit(0)
     ap = argparse.ArgumentParser()
-    ap.add_argument("--base", default="d57248c", help="the revision to compare with (git)")
+    ap.add_argument("--base", default="bcde8f1", help="the revision to compare with (git)")
     ap.add_argument("--clips", nargs="+", default=list(CLIP_NAMES), choices=CLIP_NAMES)
     ap.add_argument("--frames", type=int, default=40)
     ap.add_argument("--width", type=int, default=320)
     ap.add_argument("--repeats", type=int, default=1)
     ap.add_argument("--quick", action="store_true", help="10 frames of cmu_131_01")
     ap.add_argument("--tree", type=Path, default=ROOT, help="this tree's folder (default: the checkout)")
+    ap.add_argument("--no-recovery", action="store_true", help="lost-limb recovery off in both trees")
     args = ap.parse_args()
     if args.quick:
         args.clips, args.frames = ["cmu_131_01"], 10
     t0 = time.perf_counter()
-    table = run(args.base, args.clips, args.frames, args.width, args.repeats, args.tree)
+    table = run(args.base, args.clips, args.frames, args.width, args.repeats, args.tree, not args.no_recovery)
     print("\n| " + " | ".join(table[0]) + " |")
     print("|" + "---|" * len(table[0]))
     for row in table:
         print(_line(row))
     print()
-    for row in timing_rows(table, args.width):
+    for row in timing_rows(table, args.width, not args.no_recovery):
         print(", ".join(f"{k}={_fmt(v)}" for k, v in row.items()))
     print(f"total {time.perf_counter() - t0:.0f} s")
