@@ -124,6 +124,10 @@ class KinematicTree:
             i += n
         return out
 
+    def joint_slices(self) -> tuple[slice, ...]:
+        """(J,) each joint's slice of the pose, in joint order (``dof_slices`` without the root's)."""
+        return tuple(list(self.dof_slices().values())[2:])
+
     def dof_names(self) -> list[str]:
         """Names in pose-vector order, e.g. ``root.rx``, ``left_shoulder.ry``, ``left_elbow.flex``."""
         names = [f"root.r{c}" for c in "xyz"] + [f"root.t{c}" for c in "xyz"]
@@ -218,7 +222,7 @@ class KinematicTree:
 
     @cached_property
     def _dof_layout(self) -> _DofLayout:
-        slices = list(self.dof_slices().values())[2:]
+        slices = self.joint_slices()
         ball = [j for j in range(len(slices)) if not self.is_hinge[j]]
         hinge = [j for j in range(len(slices)) if self.is_hinge[j]]
         return _DofLayout(

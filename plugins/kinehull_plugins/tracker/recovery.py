@@ -17,7 +17,7 @@ silhouettes cannot see an arm's twist, nor tell an elbow bent one way from the u
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -69,6 +69,11 @@ class RecoveryOptions:
     keep_margin: float = 0.1
     min_move: float = 0.05
     min_turn_deg: float = 30.0
+    bare_width: int = 160
+    bare_share: float = 0.03
+    confirm_share: float = 0.01
+    fine_points: int = 400
+    rescore: int = 24
     enabled: bool = True
 
 
@@ -101,16 +106,7 @@ class Coverage:
     def splat(self, X: np.ndarray) -> np.ndarray:
         """X (H, N, 3) world points of H hypotheses -> (H, C, h, w) bool, the pixels they hit."""
         H, N = X.shape[:2]
-        C = len(self.frame.cameras)
-        W, Hh = self.frame.size
-        uv = np.round(self.frame.rig.project(X.reshape(-1, 3)).uv)  # (H*N*C, 2), (point, camera) order
-        ok = np.isfinite(uv).all(axis=1)
-        u, v = np.where(ok, uv[:, 0], -1).astype(np.intp), np.where(ok, uv[:, 1], -1).astype(np.intp)
-        ok &= (u >= 0) & (v >= 0) & (u < W) & (v < Hh)
-        hyp, cam = np.repeat(np.arange(H), N * C), np.tile(np.arange(C), H * N)
-        out = np.zeros((H, C, Hh, W), dtype=bool)
-        out[hyp[ok], cam[ok], v[ok], u[ok]] = True
-        return out
+        return splat(self.frame, X.reshape(-1, 3), np.repeat(np.arange(H), N), H)
 
     def mismatch(self, X: np.ndarray, chunk: int = 128) -> np.ndarray:
         """X (H, N, 3) -> (H,) pixels of disagreement with the silhouettes (the base included)."""
@@ -122,6 +118,21 @@ class Coverage:
         return out
 
 
+def splat(frame: FrameImages, X: np.ndarray, label: np.ndarray, n_labels: int) -> np.ndarray:
+    """X (N, 3) world points, label (N,) in [0, n_labels) -> (n_labels, C, h, w) bool: the pixels
+    of ``frame`` the points of each label project to."""
+    C = len(frame.cameras)
+    W, Hh = frame.size
+    uv = np.round(frame.rig.project(X).uv)  # (N*C, 2), (point, camera) order
+    ok = np.isfinite(uv).all(axis=1)
+    u, v = np.where(ok, uv[:, 0], -1).astype(np.intp), np.where(ok, uv[:, 1], -1).astype(np.intp)
+    ok &= (u >= 0) & (v >= 0) & (u < W) & (v < Hh)
+    lab, cam = np.repeat(label, C), np.tile(np.arange(C), len(X))
+    out = np.zeros((n_labels, C, Hh, W), dtype=bool)
+    out[lab[ok], cam[ok], v[ok], u[ok]] = True
+    return out
+
+
 def grow(mask: np.ndarray) -> np.ndarray:
     """(..., h, w) bool -> the same grown by one pixel (3x3 dilation of the last two axes)."""
     rows = mask.copy()
@@ -131,6 +142,63 @@ def grow(mask: np.ndarray) -> np.ndarray:
     out[..., :, 1:] |= rows[..., :, :-1]
     out[..., :, :-1] |= rows[..., :, 1:]
     return out
+
+
+@dataclass(frozen=True)
+class Bare:
+    """The silhouette no part of the model explains (``bare_silhouette``), per group: pixels (G,)
+    of it within the group's reach; footprint (G,) silhouette pixels the group's own points cover."""
+
+    pixels: np.ndarray
+    footprint: np.ndarray
+
+
+def limb_reach(model: TrackModel, groups: Sequence[Group]) -> tuple[np.ndarray, np.ndarray]:
+    """Each group's root joint (G,) (the joint whose child is the group's first part; -1 for the
+    root's group) and its reach (G,) metres: at the reference pose, the distance from that joint's
+    centre to the group's farthest point (0 for the root's group)."""
+    tree = model.tree
+    ref = model.world(model.reference_pose)
+    centres = tree.joint_centres(model.reference_pose)
+    joints, reach = np.full(len(groups), -1), np.zeros(len(groups))
+    for g, group in enumerate(groups):
+        if 0 in group.parts:
+            continue
+        joints[g] = tree.children.index(int(group.parts[0]))
+        on = np.isin(model.part, group.parts)
+        reach[g] = np.linalg.norm(ref[on] - centres[joints[g]], axis=1).max()
+    return joints, reach
+
+
+def bare_silhouette(
+    model: TrackModel, frame: FrameImages, pose: np.ndarray, groups: Sequence[Group], width: int
+) -> Bare:
+    """The silhouette pixels no model point at ``pose`` (n_dof,) projects next to (3x3), opened
+    by 3x3 (the slivers an estimated model thinner than the subject leaves along the contours, and
+    the holes between sparse points, go), on the pyramid level nearest ``width`` px wide; counted
+    per group within its reach (``limb_reach``: the disc its root joint's centre and reach
+    project to, in each camera), where a limb lost onto the body would have to be. ``groups``
+    must cover every part once."""
+    lvl = coverage_level(frame, width)
+    group_of = np.empty(len(model.tree.part_names), dtype=np.intp)
+    for g, group in enumerate(groups):
+        group_of[group.parts] = g
+    hit = splat(lvl, model.world(pose), group_of[model.part], len(groups))  # (G, C, h, w)
+    near = grow(hit)
+    bare = lvl.masks & ~near.any(axis=0)
+    bare = grow(~grow(~bare))  # opening: erode, then dilate
+    footprint = (near & lvl.masks).sum(axis=(1, 2, 3))
+    joints, reach = limb_reach(model, groups)
+    pixels = np.zeros(len(groups), dtype=np.int64)
+    cam, v, u = np.nonzero(bare)
+    limbs = np.flatnonzero(joints >= 0)
+    if len(cam) and len(limbs):
+        proj = lvl.rig.project(model.tree.joint_centres(pose)[joints[limbs]])
+        uv = proj.uv.reshape(len(limbs), -1, 2)  # (L, C, 2)
+        radius = lvl.rig.K2[:, 0, 0] * reach[limbs, None] * proj.inv_z.reshape(len(limbs), -1)  # (L, C) px
+        d = np.hypot(uv[:, cam, 0] - u, uv[:, cam, 1] - v)  # (L, n bare)
+        pixels[limbs] = (d <= radius[:, cam]).sum(axis=1)
+    return Bare(pixels, footprint)
 
 
 def segment_axes(model: TrackModel) -> np.ndarray:
@@ -172,16 +240,14 @@ def limb_hypotheses(model: TrackModel, group: Group, pose: np.ndarray, options: 
     of the group pointing its segment along ``directions`` sphere directions with ``twists``
     twists, each hinge at each of ``hinge_deg`` (all combinations)."""
     tree = model.tree
-    slices = list(tree.dof_slices().values())[2:]
+    slices = tree.joint_slices()
     axes = segment_axes(model)
     dirs = fibonacci_sphere(options.directions)
     twists = 2 * np.pi * np.arange(options.twists) / options.twists
     hinges = np.radians(options.hinge_deg)
     out = pose[None].copy()
-    for j in range(len(tree.joint_names)):
+    for j in group_joints(model, group):
         sl = slices[j]
-        if sl.start not in group.dofs:
-            continue
         values = hinges[:, None] if tree.is_hinge[j] else pointing(axes[j], dirs, twists)
         out = np.repeat(out, len(values), axis=0)
         out[:, sl] = np.tile(values, (len(out) // len(values), 1))
@@ -194,8 +260,8 @@ def twisted(model: TrackModel, group: Group, pose: np.ndarray, twists_deg: Seque
     (the mirror: an elbow bent one way, or the upper arm turned half a turn and the elbow bent the
     other way, casts the same silhouette). Empty when the group has no ball joint."""
     tree = model.tree
-    slices = list(tree.dof_slices().values())[2:]
-    joints = [j for j in range(len(tree.joint_names)) if slices[j].start in group.dofs]
+    slices = tree.joint_slices()
+    joints = group_joints(model, group)
     balls = [j for j in joints if not tree.is_hinge[j]]
     if not balls:
         return np.empty((0, len(pose)))
@@ -208,6 +274,11 @@ def twisted(model: TrackModel, group: Group, pose: np.ndarray, twists_deg: Seque
         if tree.is_hinge[j]:
             mirrored[:, slices[j]] *= -1
     return np.concatenate([out, mirrored])
+
+
+def group_joints(model: TrackModel, group: Group) -> np.ndarray:
+    """Indices of the joints that move the group's parts (their child is one), in joint order."""
+    return np.flatnonzero(np.isin(model.tree.children, group.parts))
 
 
 def subsample(model: TrackModel, parts: np.ndarray, n: int) -> np.ndarray:
@@ -281,27 +352,43 @@ class LimbFix:
 
 class LimbScorer:
     """Scores poses of one limb in one frame, the rest of the body held at ``pose``: silhouette
-    coverage on the coarse level (``Coverage``) and the limb's fit error; ``best`` applies
-    ``choose``."""
+    coverage (``Coverage``) and the limb's fit error; ``best`` applies ``choose``. The search grid
+    is scored coarsely (``search_width``, ``points_per_part``: cheap for a thousand poses), the few
+    it keeps and the candidates ``best`` compares finely (``bare_width``, ``fine_points``): at 80 px
+    a forearm is a pixel wide, and the arm the T-pose clip lost explained 17 px fewer of 1766 than
+    the true one, within the choice's tolerance; at 160 px, 158 fewer of 7002."""
 
     def __init__(self, model: TrackModel, frame: FrameImages, pose: np.ndarray, group: Group, options: RecoveryOptions):
         self.model, self.frame, self.group, self.options = model, frame, group, options
         others = np.setdiff1d(np.arange(len(model.tree.part_names)), group.parts)
-        self.limb_points = subsample(model, group.parts, options.points_per_part)
-        base = place(model, pose, subsample(model, others, options.points_per_part))[0]
-        self.coverage = Coverage(coverage_level(frame, options.search_width), base)
+        self.levels: list[tuple[np.ndarray, Coverage]] = []
+        for width, n in ((options.search_width, options.points_per_part), (options.bare_width, options.fine_points)):
+            base = place(model, pose, subsample(model, others, n))[0]
+            self.levels.append((subsample(model, group.parts, n), Coverage(coverage_level(frame, width), base)))
 
-    def mismatch(self, poses: np.ndarray) -> np.ndarray:
-        """(H,) silhouette mismatch (pixels) of the limb at each of poses (H, n_dof)."""
-        return self.coverage.mismatch(place(self.model, poses, self.limb_points))
+    def mismatch(self, poses: np.ndarray, fine: bool = True) -> np.ndarray:
+        """(H,) silhouette mismatch (pixels) of the limb at each of poses (H, n_dof), on the fine
+        level or the coarse one."""
+        points, coverage = self.levels[int(fine)]
+        return coverage.mismatch(place(self.model, poses, points))
 
-    def best(self, poses: np.ndarray, fit: FitOptions) -> tuple[int, np.ndarray]:
-        """The index ``choose`` keeps of poses (K, n_dof), poses[0] the reference candidate, and the
-        (K,) fit errors."""
-        err = group_errors_at(self.model, self.frame, poses, self.group, fit)
-        tol = self.options.coverage_tol * self.coverage.total
+    def search(self, grid: np.ndarray) -> list[int]:
+        """Indices of the ``refine`` best poses of ``grid`` (H, n_dof) that differ by more than
+        twice ``min_move`` at some joint or tip: the ``rescore`` best such by the coarse mismatch,
+        scored again finely."""
         o = self.options
-        return choose(self.mismatch(poses), err, tol, o.error_slack, o.keep_margin), err
+        marks = limb_landmarks(self.model, self.group, grid)
+        coarse = distinct_best(self.mismatch(grid, fine=False), marks, o.rescore, 2 * o.min_move)
+        fine = distinct_best(self.mismatch(grid[coarse]), marks[coarse], o.refine, 2 * o.min_move)
+        return [coarse[i] for i in fine]
+
+    def best(self, poses: np.ndarray, fit: FitOptions) -> tuple[int, np.ndarray, np.ndarray]:
+        """The index ``choose`` keeps of poses (K, n_dof), poses[0] the reference candidate, the
+        (K,) fit errors and the (K,) fine mismatches."""
+        err = group_errors_at(self.model, self.frame, poses, self.group, fit)
+        tol = self.options.coverage_tol * self.levels[1][1].total
+        o, mismatch = self.options, self.mismatch(poses)
+        return choose(mismatch, err, tol, o.error_slack, o.keep_margin), err, mismatch
 
 
 def recover_limb(
@@ -312,30 +399,44 @@ def recover_limb(
     group: Group,
     solve: SolveOptions,
     options: RecoveryOptions = DEFAULT_RECOVERY,
+    usual: float = -np.inf,
 ) -> LimbFix:
     """Re-acquire ``group`` in ``frame``: the tracked pose (n_dof,) against LM fits from the
     previous frame's limb (``previous``, or None), from the tracked limb twisted and mirrored
-    (``twisted``) and from the ``refine`` best search hypotheses, kept by ``choose``."""
+    (``twisted``) and from the ``refine`` best search hypotheses (``LimbScorer.search``), kept by
+    ``choose``. The cheap hypotheses come first, in stages (previous; twists and mirrors; the
+    search): the attempt stops after a stage whose choice is a recovery that explains the
+    silhouettes no worse than the tracked fit with a fit error at most ``usual`` (the limb's error
+    in its recent frames times ``error_jump``: back to normal; -inf: never stop early)."""
     scorer = LimbScorer(model, frame, tracked, group, options)
-    grid = limb_hypotheses(model, group, tracked, options)
-    best = distinct_best(
-        scorer.mismatch(grid), limb_landmarks(model, group, grid), options.refine, 2 * options.min_move
-    )
-    starts = [("previous", _with_limb(tracked, previous, group))] if previous is not None else []
     turned = twisted(model, group, tracked, options.twists_deg)
     half = len(turned) // 2
-    starts += [("twist" if i < half else "mirror", p) for i, p in enumerate(turned)]
-    starts += [("search", grid[i]) for i in best]
-    candidates = [("tracked", tracked)] + [(s, fit_frame(model, frame, p, [group], solve).pose) for s, p in starts]
-    poses = np.stack([p for _, p in candidates])
-    marks = limb_landmarks(model, group, poses)
-    moved = np.linalg.norm(marks - marks[0], axis=-1).max(axis=1)  # (K,) metres from the tracked fit
-    i, err = scorer.best(poses, solve.fit)
-    turn = turn_deg(model, group, poses[0], poses[i])
-    # a turn the silhouettes cannot see (a twist, a mirror) is kept only back towards the last frame:
-    # an estimated model's colours can drag a straight arm's twist away from its motion (the demo)
-    back = previous is None or turn_deg(model, group, poses[i], previous) < turn_deg(model, group, poses[0], previous)
-    recovered = i > 0 and (moved[i] > options.min_move or (turn > options.min_turn_deg and back))
+
+    def search() -> list[tuple[str, np.ndarray]]:
+        grid = limb_hypotheses(model, group, tracked, options)
+        return [("search", grid[i]) for i in scorer.search(grid)]
+
+    stages: list[Callable[[], list[tuple[str, np.ndarray]]]] = [
+        lambda: [("previous", _with_limb(tracked, previous, group))] if previous is not None else [],
+        lambda: [("twist" if i < half else "mirror", p) for i, p in enumerate(turned)],
+        search,
+    ]
+    candidates: list[tuple[str, np.ndarray]] = [("tracked", tracked)]
+    for stage in stages:
+        candidates += [(s, fit_frame(model, frame, p, [group], solve).pose) for s, p in stage()]
+        poses = np.stack([p for _, p in candidates])
+        marks = limb_landmarks(model, group, poses)
+        moved = np.linalg.norm(marks - marks[0], axis=-1).max(axis=1)  # (K,) metres from the tracked fit
+        i, err, mismatch = scorer.best(poses, solve.fit)
+        turn = turn_deg(model, group, poses[0], poses[i])
+        # a turn the silhouettes cannot see (a twist, a mirror) is kept only back towards the last frame:
+        # an estimated model's colours can drag a straight arm's twist away from its motion (the demo)
+        back = previous is None or turn_deg(model, group, poses[i], previous) < turn_deg(
+            model, group, poses[0], previous
+        )
+        recovered = i > 0 and (moved[i] > options.min_move or (turn > options.min_turn_deg and back))
+        if recovered and err[i] <= usual and mismatch[i] <= mismatch[0]:
+            break
     return LimbFix(poses[i], float(err[i]), bool(recovered), candidates[i][0])
 
 
@@ -349,7 +450,7 @@ def group_errors_at(
 def turn_deg(model: TrackModel, group: Group, a: np.ndarray, b: np.ndarray) -> float:
     """The largest rotation (degrees) between poses a and b (n_dof,) of any joint of the group."""
     tree = model.tree
-    joints = np.flatnonzero(np.isin(tree.children, group.parts))
+    joints = group_joints(model, group)
     R = tree.joint_rotations(np.stack([a, b]))[:, joints]
     return float(rotation_angle_deg(np.swapaxes(R[0], -1, -2) @ R[1]).max()) if len(joints) else 0.0
 

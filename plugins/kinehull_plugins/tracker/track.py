@@ -16,7 +16,15 @@ from .groups import Group, limbs, whole
 from .inputs import MIN_VIEWS, views_of_subject
 from .model import TrackModel
 from .prediction import predict
-from .recovery import DEFAULT_RECOVERY, LimbScorer, RecoveryOptions, recover_limb, suspicion
+from .recovery import (
+    DEFAULT_RECOVERY,
+    Bare,
+    LimbScorer,
+    RecoveryOptions,
+    bare_silhouette,
+    recover_limb,
+    suspicion,
+)
 from .solve import DEFAULT_SOLVE, SolveOptions, fit_frame, group_checks, group_errors
 
 METHODS = ("hierarchical", "all-at-once")
@@ -145,20 +153,15 @@ def _recover(
 ) -> None:
     """Check frame k's limbs (not the root: its group is the whole body's anchor) and re-acquire
     the suspect ones in place, the most suspect first: a lost limb raises its neighbours' errors
-    too (it hides their points), and they are judged again once it is back. A limb is suspect when
-    its error jumps (``suspicion`` over ``error_jump``) or ``outside`` (L,), its share of points
-    outside the silhouettes, exceeds ``outside_share``; the larger of the two multiples ranks it.
+    too (it hides their points), and they are judged again once it is back (``suspicions``).
     Every error kept enters its limb's history."""
     rec = options.recovery
     recent = [h[-rec.history :] for h in history]
     tried: set[int] = set()
+    bare = bare_silhouette(model, frame, result.poses[k], limb_groups, rec.bare_width)
     while True:
-        ratio = [
-            max(suspicion(float(result.limb_error[k, g]), recent[g]) / rec.error_jump, outside[g] / rec.outside_share)
-            if g and g not in tried
-            else 0.0
-            for g in range(len(limb_groups))
-        ]
+        ratio = suspicions(result.limb_error[k], recent, outside, bare, rec)
+        ratio[list(tried)] = 0.0
         g = int(np.argmax(ratio))
         if ratio[g] <= 1.0:
             break
@@ -166,19 +169,42 @@ def _recover(
         group, err, share = limb_groups[g], float(result.limb_error[k, g]), float(outside[g])
         result.attempts.append((k, group.name))
         before = None if previous is None else result.poses[previous]
-        fix = recover_limb(model, frame, result.poses[k], before, group, options.solve, rec)
+        usual = rec.error_jump * float(np.median(recent[g])) if recent[g] else -np.inf
+        fix = recover_limb(model, frame, result.poses[k], before, group, options.solve, rec, usual)
         if fix.recovered:
             result.recoveries.append((k, group.name))
             result.messages.append(
                 f"frame {frame.label or k}: limb {group.name!r} lost (fit error {err:.1f}, recent median "
                 f"{np.median(recent[g]) if recent[g] else np.nan:.1f}, {100 * share:.0f}% of its points outside the "
-                f"silhouettes); re-acquired from the {fix.source} hypothesis (error {fix.error:.1f})"
+                f"silhouettes, {bare.pixels[g]} px of bare silhouette in its reach); re-acquired from the "
+                f"{fix.source} hypothesis (error {fix.error:.1f})"
             )
             result.poses[k] = fix.pose
             checks = group_checks(model, frame, fix.pose, limb_groups, options.solve.fit, rec.outside_px)
             result.limb_error[k], outside = checks.error, checks.outside
+            bare = bare_silhouette(model, frame, fix.pose, limb_groups, rec.bare_width)
     for g in range(len(limb_groups)):
         history[g].append(float(result.limb_error[k, g]))
+
+
+def suspicions(
+    error: np.ndarray, recent: list[list[float]], outside: np.ndarray, bare: Bare, rec: RecoveryOptions
+) -> np.ndarray:
+    """(L,) how suspect each limb is, as a multiple of its nearest threshold (over 1: suspect; the
+    root's group, 0, never): the largest of its error over its recent median (``suspicion``)
+    against ``error_jump``, its share of points outside the silhouettes (``outside`` (L,)) against
+    ``outside_share``, and the bare silhouette in its reach (``bare``) as a share of its footprint
+    against ``bare_share``. The bare silhouette sees a limb lost onto the body with no jump (lost
+    in the first frames, or for good: its history is the bad one). An error jump counts only with
+    some evidence in the silhouettes (``confirm_share`` of bare silhouette or of points outside):
+    without, on calm clips, all of them were false alarms (CMU 131_01: 4 with the true surface, 16
+    with an EM-built model; the noisy kick 31 for 4 recoveries)."""
+    bare_share = bare.pixels / np.maximum(bare.footprint, 1)
+    jump = np.array([suspicion(float(e), h) for e, h in zip(error, recent)]) / rec.error_jump
+    seen = (bare_share > rec.confirm_share) | (outside > rec.confirm_share)
+    out = np.maximum.reduce([np.where(seen, jump, 0.0), outside / rec.outside_share, bare_share / rec.bare_share])
+    out[0] = 0.0
+    return out
 
 
 def silhouette_centre(frame: FrameImages) -> np.ndarray:
