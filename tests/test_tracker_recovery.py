@@ -14,9 +14,13 @@ from kinehull_plugins.tracker.groups import limbs
 from kinehull_plugins.tracker.model import studio_model
 from kinehull_plugins.tracker.problem import FitOptions, PoseProblem
 from kinehull_plugins.tracker.recovery import (
+    Bare,
+    RecoveryOptions,
+    bare_silhouette,
     choose,
     fibonacci_sphere,
     limb_landmarks,
+    point_spacing,
     pointing,
     recover_limb,
     suspicion,
@@ -24,7 +28,7 @@ from kinehull_plugins.tracker.recovery import (
     twisted,
 )
 from kinehull_plugins.tracker.solve import SolveOptions, fit_frame, group_checks, part_points
-from kinehull_plugins.tracker.track import TrackOptions, auto_start, track
+from kinehull_plugins.tracker.track import TrackOptions, auto_start, suspicions, track
 
 
 @pytest.fixture(scope="module")
@@ -183,3 +187,76 @@ def test_group_checks_match_each_limbs_own_problem_and_see_a_limb_outside(bent_a
     moved = group_checks(model, frame, off, groups, fit, 2.0).outside
     np.testing.assert_allclose(moved, own(off)[1], atol=1e-12)
     assert moved[[g.name for g in groups].index("right_hip")] > 0.2 and moved[1] < 0.02
+
+
+@pytest.fixture(scope="module")
+def reaching_arm():
+    """Three frames at 160x120: the right arm held forward (shoulder 80 degrees, elbow 10), and a
+    start with its elbow folded 160 degrees: the forearm lies along the upper arm, inside the
+    silhouettes (no point outside, no error history), the forearm's silhouette unexplained."""
+    cap = StudioCapture(StudioSpec(motion="turntable:0", frames=1, width=160, height=120))
+    subject = cap.subject
+    model = studio_model(subject, 200, light=cap.spec.light)
+    slices = subject.tree.dof_slices()
+    poses = np.repeat(subject.rest_pose()[None], 3, axis=0)
+    poses[:, 3] += 0.01 * np.arange(3)
+    poses[:, slices["right_shoulder"]] = [np.radians(-80.0), 0.0, 0.0]
+    poses[:, slices["right_elbow"]] = np.radians(10.0)
+    frames = []
+    for k, pose in enumerate(poses):
+        fr = render_frame(subject, pose, cap.true_cameras, light=cap.spec.light)
+        frames.append(FrameImages(tuple(cap.cameras), np.stack(fr.images), np.stack(fr.masks), f"{k:06d}"))
+    start = poses[0].copy()
+    start[slices["right_elbow"]] = np.radians(160.0)
+    return model, frames, poses, start
+
+
+def test_an_arm_folded_onto_itself_is_seen_by_the_bare_silhouette(reaching_arm):
+    """Neither the error jump nor the points outside see it (the T-pose clip's right arm, lost
+    for 15 frames before the bare-silhouette trigger); the bare silhouette does, nearest the arm,
+    and the arm is re-acquired in the first frame; with that trigger off it stays lost."""
+    model, frames, truth, start = reaching_arm
+    groups = limbs(model.tree)
+    arm = [g.name for g in groups].index("right_shoulder")
+    checks = group_checks(model, frames[0], start, groups, SolveOptions().fit, 2.0)
+    assert checks.outside.max() < 0.02, checks.outside
+    spacing = point_spacing(model)
+    bare = bare_silhouette(model, frames[0], start, groups, 160, spacing)
+    assert int(np.argmax(bare.nearest)) == arm and bare.reach[arm] > 0.1 * bare.footprint[arm], bare
+    assert bare_silhouette(model, frames[0], truth[0], groups, 160, spacing).reach.max() == 0  # the truth: none
+
+    def offsets(recovery: RecoveryOptions) -> tuple[np.ndarray, list]:
+        res = track(model, frames, start, TrackOptions(recovery=recovery))
+        return limb_offsets_m(model.tree, res.poses, model.tree, truth, model.tips())[1], res.recoveries
+
+    rec = TrackOptions().recovery
+    for quiet in (dataclasses.replace(rec, enabled=False), dataclasses.replace(rec, bare_share=np.inf)):
+        off, _ = offsets(quiet)
+        assert (off[:, arm - 1] > 0.3).all(), off.round(3)  # the offsets' columns: the limbs, no torso
+    off, recoveries = offsets(rec)
+    assert off.max() < 0.03 and recoveries == [(0, "right_shoulder")], (off.round(3), recoveries)
+
+
+def test_an_error_jump_alone_is_not_a_suspect():
+    """A limb's error jumping with nothing bare in its reach and no point outside is a false alarm
+    (every one of CMU 131_01's were): only with some evidence in the silhouettes is it a suspect."""
+    rec = RecoveryOptions()
+    error, recent = np.array([5.0, 20.0, 10.0]), [[5.0], [10.0], [10.0]]
+    nothing = Bare(np.zeros(3, int), np.zeros(3, int), np.ones(3, int))
+    ratio, _ = suspicions(error, recent, np.zeros(3), nothing, rec)
+    assert ratio.max() <= 1.0
+    seen = Bare(np.array([0, 20, 0]), np.array([0, 20, 0]), np.full(3, 1000))  # 2% of its footprint bare
+    ratio, _ = suspicions(error, recent, np.zeros(3), seen, rec)
+    assert ratio[1] == pytest.approx(2.0 / 1.25) and ratio[2] < 1.0
+    ratio, _ = suspicions(error, recent, np.array([0.0, 0.02, 0.0]), nothing, rec)  # or 2% of its points outside
+    assert ratio[1] == pytest.approx(2.0 / 1.25)
+
+
+def test_suspects_order():
+    """Several limbs can reach a bare region: of those suspect by it alone, the one it lies nearest
+    to is tried first; a limb with evidence of its own (here points outside) before them all."""
+    bare = Bare(np.array([0, 75, 75, 75, 75]), np.array([0, 4, 3, 0, 68]), np.array([3700, 1285, 1192, 1859, 1789]))
+    ratio, order = suspicions(np.full(5, 10.0), [[10.0]] * 5, np.zeros(5), bare, RecoveryOptions())
+    assert (ratio[1:] > 1).all() and int(np.argmax(order)) == 4
+    ratio, order = suspicions(np.full(5, 10.0), [[10.0]] * 5, np.array([0, 0, 0.06, 0, 0]), bare, RecoveryOptions())
+    assert int(np.argmax(order)) == 2

@@ -20,7 +20,9 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
+from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
 from kinehull.geometry.rigid import rotation_angle_deg
@@ -146,10 +148,13 @@ def grow(mask: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True)
 class Bare:
-    """The silhouette no part of the model explains (``bare_silhouette``), per group: pixels (G,)
-    of it within the group's reach; footprint (G,) silhouette pixels the group's own points cover."""
+    """The silhouette no part of the model explains (``bare_silhouette``), per group (G,): reach,
+    its pixels within the group's reach; nearest, those of them nearer to the group's projected
+    points than to any other group's that reaches them; footprint, the silhouette pixels the
+    group's own points cover (1 where nothing is bare: not computed)."""
 
-    pixels: np.ndarray
+    reach: np.ndarray
+    nearest: np.ndarray
     footprint: np.ndarray
 
 
@@ -170,35 +175,55 @@ def limb_reach(model: TrackModel, groups: Sequence[Group]) -> tuple[np.ndarray, 
     return joints, reach
 
 
+def point_spacing(model: TrackModel) -> float:
+    """The 90th percentile (metres) of the distance from each model point to the nearest other
+    point of its part: how far apart the points a part's footprint is splatted from lie."""
+    near = [cKDTree(x).query(x, k=2)[0][:, 1] for x in model.points if len(x) > 1]
+    return float(np.percentile(np.concatenate(near), 90)) if near else 0.0
+
+
 def bare_silhouette(
-    model: TrackModel, frame: FrameImages, pose: np.ndarray, groups: Sequence[Group], width: int
+    model: TrackModel, frame: FrameImages, pose: np.ndarray, groups: Sequence[Group], width: int, spacing: float
 ) -> Bare:
-    """The silhouette pixels no model point at ``pose`` (n_dof,) projects next to (3x3), opened
-    by 3x3 (the slivers an estimated model thinner than the subject leaves along the contours, and
-    the holes between sparse points, go), on the pyramid level nearest ``width`` px wide; counted
-    per group within its reach (``limb_reach``: the disc its root joint's centre and reach
-    project to, in each camera), where a limb lost onto the body would have to be. ``groups``
-    must cover every part once."""
+    """The silhouette pixels no model point at ``pose`` (n_dof,) projects near, opened by 3x3 (the
+    slivers an estimated model thinner than the subject leaves along the contours go), on the
+    pyramid level nearest ``width`` px wide, counted per group within its reach (``limb_reach``:
+    the disc its root joint's centre and reach project to, in each camera), where a limb lost onto
+    the body would have to be, and nearest to it. Near: within r pixels (a (2r+1)^2 square), r the
+    points' ``spacing`` (``point_spacing``, metres) at the subject's depth rounded up (at least 1),
+    so that the holes between sparse points count as covered (a 200-point-a-part model at 160x120
+    left 5% of an arm's footprint bare at r = 1). ``groups`` must cover every part once. About 3 ms
+    a frame (8 cameras, 160 px, 6000 points)."""
     lvl = coverage_level(frame, width)
+    G = len(groups)
     group_of = np.empty(len(model.tree.part_names), dtype=np.intp)
     for g, group in enumerate(groups):
         group_of[group.parts] = g
-    hit = splat(lvl, model.world(pose), group_of[model.part], len(groups))  # (G, C, h, w)
-    near = grow(hit)
-    bare = lvl.masks & ~near.any(axis=0)
+    X = model.world(pose)
+    depth = np.median(np.linalg.norm(lvl.centres - pose[3:6], axis=1))
+    r = max(1, int(np.ceil(spacing * float(np.median(lvl.rig.K2[:, 0, 0])) / max(float(depth), 1e-9))))
+    near = splat(lvl, X, np.zeros(len(X), np.intp), 1)[0]
+    for _ in range(r):
+        near = grow(near)
+    bare = lvl.masks & ~near
     bare = grow(~grow(~bare))  # opening: erode, then dilate
-    footprint = (near & lvl.masks).sum(axis=(1, 2, 3))
-    joints, reach = limb_reach(model, groups)
-    pixels = np.zeros(len(groups), dtype=np.int64)
     cam, v, u = np.nonzero(bare)
+    counts = np.zeros((2, G), dtype=np.int64)
+    if not len(cam):  # the usual case: no more work
+        return Bare(counts[0], counts[1], np.ones(G, dtype=np.int64))
+    hit = splat(lvl, X, group_of[model.part], G)  # (G, C, h, w)
+    joints, reach = limb_reach(model, groups)
     limbs = np.flatnonzero(joints >= 0)
-    if len(cam) and len(limbs):
-        proj = lvl.rig.project(model.tree.joint_centres(pose)[joints[limbs]])
-        uv = proj.uv.reshape(len(limbs), -1, 2)  # (L, C, 2)
-        radius = lvl.rig.K2[:, 0, 0] * reach[limbs, None] * proj.inv_z.reshape(len(limbs), -1)  # (L, C) px
-        d = np.hypot(uv[:, cam, 0] - u, uv[:, cam, 1] - v)  # (L, n bare)
-        pixels[limbs] = (d <= radius[:, cam]).sum(axis=1)
-    return Bare(pixels, footprint)
+    proj = lvl.rig.project(model.tree.joint_centres(pose)[joints[limbs]])
+    uv = proj.uv.reshape(len(limbs), -1, 2)  # (L, C, 2)
+    radius = lvl.rig.K2[:, 0, 0] * reach[limbs, None] * proj.inv_z.reshape(len(limbs), -1)  # (L, C) px
+    inside = np.hypot(uv[:, cam, 0] - u, uv[:, cam, 1] - v) <= radius[:, cam]  # (L, n bare)
+    away = np.stack([[cv2.distanceTransform((~m).astype(np.uint8), cv2.DIST_L2, 3) for m in hit[g]] for g in limbs])
+    nearest = np.argmin(np.where(inside, away[:, cam, v, u], np.inf), axis=0)
+    counts[0, limbs] = inside.sum(axis=1)
+    counts[1, limbs] = np.bincount(nearest[inside.any(axis=0)], minlength=len(limbs))
+    footprint = (grow(hit) & lvl.masks).sum(axis=(1, 2, 3))
+    return Bare(counts[0], counts[1], footprint)
 
 
 def segment_axes(model: TrackModel) -> np.ndarray:

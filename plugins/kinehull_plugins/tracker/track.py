@@ -22,6 +22,7 @@ from .recovery import (
     LimbScorer,
     RecoveryOptions,
     bare_silhouette,
+    point_spacing,
     recover_limb,
     suspicion,
 )
@@ -95,6 +96,7 @@ def track(
     result = TrackResult(poses, tuple(g.name for g in limb_groups), errors, seconds, evals, np.zeros(F, bool))
     cuts = []
     fitted: list[int] = []
+    spacing = point_spacing(model)
     # One BLAS thread, as in the aligner: the products are small and a threaded BLAS spins between them.
     with threadpool_limits(limits=1, user_api="blas"):
         for k, frame in enumerate(frames):
@@ -117,7 +119,7 @@ def track(
             errors[k] = checks.error
             if options.recovery.enabled:
                 previous = fitted[-1] if fitted else None
-                _recover(model, frame, k, result, limb_groups, history, options, previous, checks.outside)
+                _recover(model, frame, k, result, limb_groups, history, options, previous, checks.outside, spacing)
             fitted.append(k)
             seconds[k], evals[k] = time.perf_counter() - t0, fit.n_evals
             if progress is not None:
@@ -150,6 +152,7 @@ def _recover(
     options: TrackOptions,
     previous: int | None,
     outside: np.ndarray,
+    spacing: float,
 ) -> None:
     """Check frame k's limbs (not the root: its group is the whole body's anchor) and re-acquire
     the suspect ones in place, the most suspect first: a lost limb raises its neighbours' errors
@@ -158,13 +161,14 @@ def _recover(
     rec = options.recovery
     recent = [h[-rec.history :] for h in history]
     tried: set[int] = set()
-    bare = bare_silhouette(model, frame, result.poses[k], limb_groups, rec.bare_width)
+    bare = bare_silhouette(model, frame, result.poses[k], limb_groups, rec.bare_width, spacing)
     while True:
-        ratio = suspicions(result.limb_error[k], recent, outside, bare, rec)
-        ratio[list(tried)] = 0.0
-        g = int(np.argmax(ratio))
-        if ratio[g] <= 1.0:
+        ratio, order = suspicions(result.limb_error[k], recent, outside, bare, rec)
+        suspect = np.flatnonzero(ratio > 1.0)
+        suspect = suspect[~np.isin(suspect, list(tried))]
+        if not len(suspect):
             break
+        g = int(suspect[np.argmax(order[suspect])])
         tried.add(g)
         group, err, share = limb_groups[g], float(result.limb_error[k, g]), float(outside[g])
         result.attempts.append((k, group.name))
@@ -176,35 +180,46 @@ def _recover(
             result.messages.append(
                 f"frame {frame.label or k}: limb {group.name!r} lost (fit error {err:.1f}, recent median "
                 f"{np.median(recent[g]) if recent[g] else np.nan:.1f}, {100 * share:.0f}% of its points outside the "
-                f"silhouettes, {bare.pixels[g]} px of bare silhouette in its reach); re-acquired from the "
+                f"silhouettes, {bare.reach[g]} px of bare silhouette in its reach); re-acquired from the "
                 f"{fix.source} hypothesis (error {fix.error:.1f})"
             )
             result.poses[k] = fix.pose
             checks = group_checks(model, frame, fix.pose, limb_groups, options.solve.fit, rec.outside_px)
             result.limb_error[k], outside = checks.error, checks.outside
-            bare = bare_silhouette(model, frame, fix.pose, limb_groups, rec.bare_width)
+            bare = bare_silhouette(model, frame, fix.pose, limb_groups, rec.bare_width, spacing)
     for g in range(len(limb_groups)):
         history[g].append(float(result.limb_error[k, g]))
 
 
 def suspicions(
     error: np.ndarray, recent: list[list[float]], outside: np.ndarray, bare: Bare, rec: RecoveryOptions
-) -> np.ndarray:
+) -> tuple[np.ndarray, np.ndarray]:
     """(L,) how suspect each limb is, as a multiple of its nearest threshold (over 1: suspect; the
-    root's group, 0, never): the largest of its error over its recent median (``suspicion``)
-    against ``error_jump``, its share of points outside the silhouettes (``outside`` (L,)) against
+    root's group, 0, never), and (L,) the order to try the suspects in (the largest first).
+
+    Suspect: the largest of its error over its recent median (``suspicion``) against
+    ``error_jump``, its share of points outside the silhouettes (``outside`` (L,)) against
     ``outside_share``, and the bare silhouette in its reach (``bare``) as a share of its footprint
     against ``bare_share``. The bare silhouette sees a limb lost onto the body with no jump (lost
     in the first frames, or for good: its history is the bad one). An error jump counts only with
     some evidence in the silhouettes (``confirm_share`` of bare silhouette or of points outside):
     without, on calm clips, all of them were false alarms (CMU 131_01: 4 with the true surface, 16
-    with an EM-built model; the noisy kick 31 for 4 recoveries)."""
-    bare_share = bare.pixels / np.maximum(bare.footprint, 1)
+    with an EM-built model; the noisy kick 31 for 4 recoveries).
+
+    The order: first the limbs with evidence of their own (a confirmed jump, points outside), the
+    largest first; then those suspect by the bare silhouette alone, by the bare pixels nearest to
+    them: several limbs reach a lost one's place (the T-pose clip's hanging arm is within the leg's
+    reach, and nearer to it than to the folded arm), so the bare pixels tell which limb is lost
+    less well than a limb's own evidence."""
+    footprint = np.maximum(bare.footprint, 1)
     jump = np.array([suspicion(float(e), h) for e, h in zip(error, recent)]) / rec.error_jump
-    seen = (bare_share > rec.confirm_share) | (outside > rec.confirm_share)
-    out = np.maximum.reduce([np.where(seen, jump, 0.0), outside / rec.outside_share, bare_share / rec.bare_share])
-    out[0] = 0.0
-    return out
+    seen = (bare.reach > rec.confirm_share * footprint) | (outside > rec.confirm_share)
+    direct = np.maximum(np.where(seen, jump, 0.0), outside / rec.outside_share)
+    ratio = np.maximum(direct, bare.reach / footprint / rec.bare_share)
+    nearest = bare.nearest / footprint
+    order = np.where(direct > 1.0, direct, nearest / (1.0 + nearest))  # the second kind below 1
+    ratio[0] = order[0] = 0.0
+    return ratio, order
 
 
 def silhouette_centre(frame: FrameImages) -> np.ndarray:
