@@ -260,3 +260,32 @@ def test_suspects_order():
     assert (ratio[1:] > 1).all() and int(np.argmax(order)) == 4
     ratio, order = suspicions(np.full(5, 10.0), [[10.0]] * 5, np.array([0, 0, 0.06, 0, 0]), bare, RecoveryOptions())
     assert int(np.argmax(order)) == 2
+
+
+def test_a_lost_torso_is_re_acquired_by_the_heading_search():
+    """The subject turns 120 degrees about the vertical between frames 1 and 2 (no prediction
+    follows that): the torso's error jumps 4x; the heading search re-acquires it in frame 2 and
+    the limbs with it; without recovery the body stays turned the old way."""
+    from scipy.spatial.transform import Rotation
+
+    cap = StudioCapture(StudioSpec(motion="turntable:0", frames=1, width=160, height=120))
+    subject = cap.subject
+    model = studio_model(subject, 200, light=cap.spec.light)
+    poses = np.repeat(subject.rest_pose()[None], 4, axis=0)
+    poses[:, 3] += 0.01 * np.arange(4)
+    centre, turn = model.world(poses[2]).mean(axis=0), Rotation.from_rotvec([0.0, 0.0, np.radians(120.0)])
+    poses[2:, :3] = (turn * Rotation.from_rotvec(poses[2:, :3])).as_rotvec()
+    poses[2:, 3:6] = centre + turn.apply(poses[2:, 3:6] - centre)
+    frames = []
+    for k, pose in enumerate(poses):
+        fr = render_frame(subject, pose, cap.true_cameras, light=cap.spec.light)
+        frames.append(FrameImages(tuple(cap.cameras), np.stack(fr.images), np.stack(fr.masks), f"{k:06d}"))
+    off_opts = TrackOptions(recovery=dataclasses.replace(TrackOptions().recovery, enabled=False))
+    lost = track(model, frames, poses[0], off_opts)
+    _, off = limb_offsets_m(model.tree, lost.poses, model.tree, poses, model.tips())
+    assert (off[2:].max(axis=1) > 0.3).all(), off.round(3)
+    res = track(model, frames, poses[0], TrackOptions())
+    _, off = limb_offsets_m(model.tree, res.poses, model.tree, poses, model.tips())
+    assert off.max() < 0.03, off.round(3)
+    assert (2, "torso") in res.recoveries
+    assert any("000002" in m and "torso" in m for m in res.messages)

@@ -27,6 +27,7 @@ from scipy.spatial.transform import Rotation
 
 from kinehull.geometry.rigid import rotation_angle_deg
 from kinehull_plugins.aligner.frames import FrameImages
+from kinehull_plugins.aligner.projection import CameraArrays
 
 from .groups import Group
 from .model import TrackModel, evenly_spread
@@ -76,17 +77,31 @@ class RecoveryOptions:
     confirm_share: float = 0.01
     fine_points: int = 400
     rescore: int = 24
+    torso_jump: float = 2.5
     enabled: bool = True
 
 
 DEFAULT_RECOVERY = RecoveryOptions()
 
 
+def coverage_levels(frame: FrameImages, width: int) -> int:
+    """How many pyramid levels of ``frame`` reach the one whose width is nearest ``width``."""
+    return 1 + max(0, int(round(np.log2(max(frame.size[0] / width, 1.0)))))
+
+
 def coverage_level(frame: FrameImages, width: int) -> FrameImages:
     """The pyramid level of ``frame`` whose width is nearest ``width`` (never finer than needed)."""
-    W = frame.size[0]
-    levels = 1 + max(0, int(round(np.log2(max(W / width, 1.0)))))
-    return frame.pyramid(levels)[-1]
+    return frame.pyramid(coverage_levels(frame, width))[-1]
+
+
+def binned_masks(masks: np.ndarray, factor: int) -> np.ndarray:
+    """(C, H, W) bool -> (C, H // factor, W // factor): the blocks at least half inside (the
+    silhouettes of a coarser level without building the level's ``FrameImages``, whose distance
+    tables cost 16 ms a frame at 320x240 when the fit had not needed it)."""
+    C, H, W = masks.shape
+    h, w = H // factor, W // factor
+    blocks = masks[:, : h * factor, : w * factor].reshape(C, h, factor, w, factor)
+    return blocks.mean(axis=(2, 4)) >= 0.5
 
 
 class Coverage:
@@ -108,7 +123,7 @@ class Coverage:
     def splat(self, X: np.ndarray) -> np.ndarray:
         """X (H, N, 3) world points of H hypotheses -> (H, C, h, w) bool, the pixels they hit."""
         H, N = X.shape[:2]
-        return splat(self.frame, X.reshape(-1, 3), np.repeat(np.arange(H), N), H)
+        return splat(self.frame.rig, self.frame.size, X.reshape(-1, 3), np.repeat(np.arange(H), N), H)
 
     def mismatch(self, X: np.ndarray, chunk: int = 128) -> np.ndarray:
         """X (H, N, 3) -> (H,) pixels of disagreement with the silhouettes (the base included)."""
@@ -120,12 +135,15 @@ class Coverage:
         return out
 
 
-def splat(frame: FrameImages, X: np.ndarray, label: np.ndarray, n_labels: int) -> np.ndarray:
+def splat(
+    rig: CameraArrays, size: tuple[int, int], X: np.ndarray, label: np.ndarray, n_labels: int, factor: int = 1
+) -> np.ndarray:
     """X (N, 3) world points, label (N,) in [0, n_labels) -> (n_labels, C, h, w) bool: the pixels
-    of ``frame`` the points of each label project to."""
-    C = len(frame.cameras)
-    W, Hh = frame.size
-    uv = np.round(frame.rig.project(X).uv)  # (N*C, 2), (point, camera) order
+    of images (w, h) = ``size`` the points of each label project to, ``rig``'s C cameras binned by
+    ``factor`` (their pixel centre x at (x + 0.5) / factor - 0.5)."""
+    C = len(rig.R)
+    W, Hh = size
+    uv = np.round((rig.project(X).uv + 0.5) / factor - 0.5)  # (N*C, 2), (point, camera) order
     ok = np.isfinite(uv).all(axis=1)
     u, v = np.where(ok, uv[:, 0], -1).astype(np.intp), np.where(ok, uv[:, 1], -1).astype(np.intp)
     ok &= (u >= 0) & (v >= 0) & (u < W) & (v < Hh)
@@ -193,36 +211,39 @@ def bare_silhouette(
     points' ``spacing`` (``point_spacing``, metres) at the subject's depth rounded up (at least 1),
     so that the holes between sparse points count as covered (a 200-point-a-part model at 160x120
     left 5% of an arm's footprint bare at r = 1). ``groups`` must cover every part once. About 3 ms
-    a frame (8 cameras, 160 px, 6000 points)."""
-    lvl = coverage_level(frame, width)
+    a frame (8 cameras, 160 px, 6000 points); the silhouettes binned from the frame's own
+    (``binned_masks``)."""
+    factor = 2 ** (coverage_levels(frame, width) - 1)
+    masks, rig = binned_masks(frame.masks, factor), frame.rig
+    size = masks.shape[2], masks.shape[1]
     G = len(groups)
     group_of = np.empty(len(model.tree.part_names), dtype=np.intp)
     for g, group in enumerate(groups):
         group_of[group.parts] = g
     X = model.world(pose)
-    depth = np.median(np.linalg.norm(lvl.centres - pose[3:6], axis=1))
-    r = max(1, int(np.ceil(spacing * float(np.median(lvl.rig.K2[:, 0, 0])) / max(float(depth), 1e-9))))
-    near = splat(lvl, X, np.zeros(len(X), np.intp), 1)[0]
+    depth = np.median(np.linalg.norm(frame.centres - pose[3:6], axis=1))
+    r = max(1, int(np.ceil(spacing * float(np.median(rig.K2[:, 0, 0])) / factor / max(float(depth), 1e-9))))
+    near = splat(rig, size, X, np.zeros(len(X), np.intp), 1, factor)[0]
     for _ in range(r):
         near = grow(near)
-    bare = lvl.masks & ~near
+    bare = masks & ~near
     bare = grow(~grow(~bare))  # opening: erode, then dilate
     cam, v, u = np.nonzero(bare)
     counts = np.zeros((2, G), dtype=np.int64)
     if not len(cam):  # the usual case: no more work
         return Bare(counts[0], counts[1], np.ones(G, dtype=np.int64))
-    hit = splat(lvl, X, group_of[model.part], G)  # (G, C, h, w)
+    hit = splat(rig, size, X, group_of[model.part], G, factor)  # (G, C, h, w)
     joints, reach = limb_reach(model, groups)
     limbs = np.flatnonzero(joints >= 0)
-    proj = lvl.rig.project(model.tree.joint_centres(pose)[joints[limbs]])
-    uv = proj.uv.reshape(len(limbs), -1, 2)  # (L, C, 2)
-    radius = lvl.rig.K2[:, 0, 0] * reach[limbs, None] * proj.inv_z.reshape(len(limbs), -1)  # (L, C) px
+    proj = rig.project(model.tree.joint_centres(pose)[joints[limbs]])
+    uv = ((proj.uv + 0.5) / factor - 0.5).reshape(len(limbs), -1, 2)  # (L, C, 2)
+    radius = rig.K2[:, 0, 0] / factor * reach[limbs, None] * proj.inv_z.reshape(len(limbs), -1)  # (L, C) px
     inside = np.hypot(uv[:, cam, 0] - u, uv[:, cam, 1] - v) <= radius[:, cam]  # (L, n bare)
     away = np.stack([[cv2.distanceTransform((~m).astype(np.uint8), cv2.DIST_L2, 3) for m in hit[g]] for g in limbs])
     nearest = np.argmin(np.where(inside, away[:, cam, v, u], np.inf), axis=0)
     counts[0, limbs] = inside.sum(axis=1)
     counts[1, limbs] = np.bincount(nearest[inside.any(axis=0)], minlength=len(limbs))
-    footprint = (grow(hit) & lvl.masks).sum(axis=(1, 2, 3))
+    footprint = (grow(hit) & masks).sum(axis=(1, 2, 3))
     return Bare(counts[0], counts[1], footprint)
 
 
@@ -308,7 +329,7 @@ def group_joints(model: TrackModel, group: Group) -> np.ndarray:
 
 def subsample(model: TrackModel, parts: np.ndarray, n: int) -> np.ndarray:
     """Indices of up to ``n`` evenly spread model points on each of ``parts``."""
-    out = []
+    out = [np.zeros(0, np.intp)]
     for p in parts:
         idx = np.flatnonzero(model.part == p)
         out.append(idx[evenly_spread(len(idx), n)])

@@ -19,9 +19,11 @@ from .prediction import predict
 from .recovery import (
     DEFAULT_RECOVERY,
     Bare,
+    LimbFix,
     LimbScorer,
     RecoveryOptions,
     bare_silhouette,
+    limb_landmarks,
     point_spacing,
     recover_limb,
     suspicion,
@@ -161,6 +163,23 @@ def _recover(
     rec = options.recovery
     recent = [h[-rec.history :] for h in history]
     tried: set[int] = set()
+    if outside[0] > rec.outside_share or suspicion(float(result.limb_error[k, 0]), recent[0]) > rec.torso_jump:
+        # the torso lost: every limb hangs from it, so the whole body is searched again
+        result.attempts.append((k, limb_groups[0].name))
+        before = None if previous is None else result.poses[previous]
+        fix = recover_torso(model, frame, result.poses[k], before, options.solve, rec)
+        what = f"re-acquired from the {fix.source} (error {fix.error:.1f})" if fix.recovered else "not re-acquired"
+        result.messages.append(
+            f"frame {frame.label or k}: the torso looks lost (fit error {result.limb_error[k, 0]:.1f}, recent median "
+            f"{np.median(recent[0]) if recent[0] else np.nan:.1f}, {100 * outside[0]:.0f}% of its points outside the "
+            f"silhouettes); {what}"
+        )
+        if fix.recovered:
+            result.recoveries.append((k, limb_groups[0].name))
+            history[0].clear()  # its error at the new pose is the new normal (a turned body is seen anew)
+            result.poses[k] = fix.pose
+            checks = group_checks(model, frame, fix.pose, limb_groups, options.solve.fit, rec.outside_px)
+            result.limb_error[k], outside = checks.error, checks.outside
     bare = bare_silhouette(model, frame, result.poses[k], limb_groups, rec.bare_width, spacing)
     while True:
         ratio, order = suspicions(result.limb_error[k], recent, outside, bare, rec)
@@ -260,21 +279,9 @@ def auto_start(
     only the silhouettes see. Returns (n_dof,)."""
     ref = model.reference_pose
     groups = limbs(model.tree)
-    torso = groups[0]
-    centroid = model.world(ref).mean(axis=0)
-    target = silhouette_centre(frame)
-    best, best_cost = ref, np.inf
     hinge_dofs = {s.start for name, s in model.tree.dof_slices().items() if name in model.tree.hinge_names}
     with threadpool_limits(limits=1, user_api="blas"):
-        for h in range(headings):
-            turn = Rotation.from_rotvec([0.0, 0.0, 2 * np.pi * h / headings])
-            pose = ref.copy()
-            pose[:3] = (turn * Rotation.from_rotvec(ref[:3])).as_rotvec()
-            pose[3:6] = target + turn.apply(ref[3:6] - centroid)
-            pose = fit_frame(model, frame, pose, [torso], options).pose
-            cost = group_errors(model, frame, pose, [torso], options.fit)[0]
-            if cost < best_cost:
-                best, best_cost = pose, cost
+        best = best_heading(model, frame, ref, headings, options)
         for group in groups[1:]:
             hinges = [k for k in group.dofs if k in hinge_dofs]
             tries = []
@@ -284,3 +291,51 @@ def auto_start(
                 tries.append(fit_frame(model, frame, start, [group], options).pose)
             best = tries[LimbScorer(model, frame, best, group, recovery).best(np.stack(tries), options.fit)[0]]
     return best
+
+
+def best_heading(
+    model: TrackModel, frame: FrameImages, pose: np.ndarray, headings: int, options: SolveOptions
+) -> np.ndarray:
+    """``pose`` (n_dof,) with its model's centroid put on ``silhouette_centre``, turned about world
+    z to each of ``headings`` directions (the first its own), the torso of each fitted (6 DOF, the
+    joints as in ``pose``): the one with the least torso error (n_dof,)."""
+    torso = limbs(model.tree)[0]
+    centroid = model.world(pose).mean(axis=0)
+    target = silhouette_centre(frame)
+    best, best_cost = pose, np.inf
+    for h in range(headings):
+        turn = Rotation.from_rotvec([0.0, 0.0, 2 * np.pi * h / headings])
+        start = pose.copy()
+        start[:3] = (turn * Rotation.from_rotvec(pose[:3])).as_rotvec()
+        start[3:6] = target + turn.apply(pose[3:6] - centroid)
+        start = fit_frame(model, frame, start, [torso], options).pose
+        cost = group_errors(model, frame, start, [torso], options.fit)[0]
+        if cost < best_cost:
+            best, best_cost = start, cost
+    return best
+
+
+def recover_torso(
+    model: TrackModel,
+    frame: FrameImages,
+    tracked: np.ndarray,
+    previous: np.ndarray | None,
+    solve: SolveOptions,
+    options: RecoveryOptions,
+    headings: int = 12,
+) -> LimbFix:
+    """Re-acquire the whole body in ``frame`` when its torso (the root every limb hangs from) is
+    lost: the tracked pose (n_dof,) against the body refitted (torso, then each limb) from the
+    previous frame's pose and from the first frame's heading search (``best_heading``) with the
+    tracked joints, kept by ``recovery.choose`` over the whole body (silhouette coverage, then the
+    fit error over all points)."""
+    groups = limbs(model.tree)
+    starts = [("previous", previous)] if previous is not None else []
+    starts.append(("heading search", best_heading(model, frame, tracked, headings, solve)))
+    candidates = [("tracked", tracked)] + [(s, fit_frame(model, frame, p, groups, solve).pose) for s, p in starts]
+    poses = np.stack([p for _, p in candidates])
+    body = whole(model.tree)
+    i, err, _ = LimbScorer(model, frame, tracked, body, options).best(poses, solve.fit)
+    marks = limb_landmarks(model, body, poses)
+    moved = float(np.linalg.norm(marks[i] - marks[0], axis=-1).max())
+    return LimbFix(poses[i], float(err[i]), bool(i > 0 and moved > options.min_move), candidates[i][0])
