@@ -271,8 +271,8 @@ def test_a_lost_torso_is_re_acquired_by_the_heading_search():
     cap = StudioCapture(StudioSpec(motion="turntable:0", frames=1, width=160, height=120))
     subject = cap.subject
     model = studio_model(subject, 200, light=cap.spec.light)
-    poses = np.repeat(subject.rest_pose()[None], 4, axis=0)
-    poses[:, 3] += 0.01 * np.arange(4)
+    poses = np.repeat(subject.rest_pose()[None], 3, axis=0)
+    poses[:, 3] += 0.01 * np.arange(3)
     centre, turn = model.world(poses[2]).mean(axis=0), Rotation.from_rotvec([0.0, 0.0, np.radians(120.0)])
     poses[2:, :3] = (turn * Rotation.from_rotvec(poses[2:, :3])).as_rotvec()
     poses[2:, 3:6] = centre + turn.apply(poses[2:, 3:6] - centre)

@@ -60,8 +60,8 @@ class TrackerParams(Params):
     )
     recovery: bool = Field(
         True,
-        description="detect lost limbs (fit error jumps, points outside the silhouettes) and re-acquire them, "
-        "with a warning",
+        description="detect lost limbs (fit error jumps, points outside the silhouettes, silhouette no part "
+        "explains) and a lost torso, and re-acquire them, with a warning",
     )
     recovery_error_jump: float = Field(
         RecoveryOptions.error_jump, gt=1, description="a limb is suspect above this multiple of its recent median error"
@@ -71,6 +71,12 @@ class TrackerParams(Params):
         gt=0,
         description="a limb is also suspect when more than this share of its (point, camera) pairs lie over 2 px "
         "outside the silhouettes (needs no history; 1: off)",
+    )
+    recovery_bare_share: float = Field(
+        RecoveryOptions.bare_share,
+        gt=0,
+        description="a limb is also suspect when the silhouette no part of the model explains, within its reach, "
+        "exceeds this share of its own footprint (a limb lost onto the body; inf: off)",
     )
 
 
@@ -110,7 +116,10 @@ class HierarchicalTracker(Stage):
         except ValueError as exc:
             raise StageError(f"the body model cannot be tracked: {exc}") from None
         recovery = RecoveryOptions(
-            error_jump=p.recovery_error_jump, outside_share=p.recovery_outside_share, enabled=p.recovery
+            error_jump=p.recovery_error_jump,
+            outside_share=p.recovery_outside_share,
+            bare_share=p.recovery_bare_share,
+            enabled=p.recovery,
         )
         options = TrackOptions(self.method, p.prediction_gain, self._solve_options(tm, p), recovery)
         frames = _Frames(sequence)
