@@ -17,14 +17,17 @@ silhouettes cannot see an arm's twist, nor tell an elbow bent one way from the u
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
+from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
 from kinehull.geometry.rigid import rotation_angle_deg
 from kinehull_plugins.aligner.frames import FrameImages
+from kinehull_plugins.aligner.projection import CameraArrays
 
 from .groups import Group
 from .model import TrackModel, evenly_spread
@@ -69,17 +72,36 @@ class RecoveryOptions:
     keep_margin: float = 0.1
     min_move: float = 0.05
     min_turn_deg: float = 30.0
+    bare_width: int = 160
+    bare_share: float = 0.03
+    confirm_share: float = 0.01
+    fine_points: int = 400
+    rescore: int = 24
+    torso_jump: float = 2.5
     enabled: bool = True
 
 
 DEFAULT_RECOVERY = RecoveryOptions()
 
 
+def coverage_levels(frame: FrameImages, width: int) -> int:
+    """How many pyramid levels of ``frame`` reach the one whose width is nearest ``width``."""
+    return 1 + max(0, int(round(np.log2(max(frame.size[0] / width, 1.0)))))
+
+
 def coverage_level(frame: FrameImages, width: int) -> FrameImages:
     """The pyramid level of ``frame`` whose width is nearest ``width`` (never finer than needed)."""
-    W = frame.size[0]
-    levels = 1 + max(0, int(round(np.log2(max(W / width, 1.0)))))
-    return frame.pyramid(levels)[-1]
+    return frame.pyramid(coverage_levels(frame, width))[-1]
+
+
+def binned_masks(masks: np.ndarray, factor: int) -> np.ndarray:
+    """(C, H, W) bool -> (C, H // factor, W // factor): the blocks at least half inside (the
+    silhouettes of a coarser level without building the level's ``FrameImages``, whose distance
+    tables cost 16 ms a frame at 320x240 when the fit had not needed it)."""
+    C, H, W = masks.shape
+    h, w = H // factor, W // factor
+    blocks = masks[:, : h * factor, : w * factor].reshape(C, h, factor, w, factor)
+    return blocks.mean(axis=(2, 4)) >= 0.5
 
 
 class Coverage:
@@ -101,16 +123,7 @@ class Coverage:
     def splat(self, X: np.ndarray) -> np.ndarray:
         """X (H, N, 3) world points of H hypotheses -> (H, C, h, w) bool, the pixels they hit."""
         H, N = X.shape[:2]
-        C = len(self.frame.cameras)
-        W, Hh = self.frame.size
-        uv = np.round(self.frame.rig.project(X.reshape(-1, 3)).uv)  # (H*N*C, 2), (point, camera) order
-        ok = np.isfinite(uv).all(axis=1)
-        u, v = np.where(ok, uv[:, 0], -1).astype(np.intp), np.where(ok, uv[:, 1], -1).astype(np.intp)
-        ok &= (u >= 0) & (v >= 0) & (u < W) & (v < Hh)
-        hyp, cam = np.repeat(np.arange(H), N * C), np.tile(np.arange(C), H * N)
-        out = np.zeros((H, C, Hh, W), dtype=bool)
-        out[hyp[ok], cam[ok], v[ok], u[ok]] = True
-        return out
+        return splat(self.frame.rig, self.frame.size, X.reshape(-1, 3), np.repeat(np.arange(H), N), H)
 
     def mismatch(self, X: np.ndarray, chunk: int = 128) -> np.ndarray:
         """X (H, N, 3) -> (H,) pixels of disagreement with the silhouettes (the base included)."""
@@ -122,6 +135,24 @@ class Coverage:
         return out
 
 
+def splat(
+    rig: CameraArrays, size: tuple[int, int], X: np.ndarray, label: np.ndarray, n_labels: int, factor: int = 1
+) -> np.ndarray:
+    """X (N, 3) world points, label (N,) in [0, n_labels) -> (n_labels, C, h, w) bool: the pixels
+    of images (w, h) = ``size`` the points of each label project to, ``rig``'s C cameras binned by
+    ``factor`` (their pixel centre x at (x + 0.5) / factor - 0.5)."""
+    C = len(rig.R)
+    W, Hh = size
+    uv = np.round((rig.project(X).uv + 0.5) / factor - 0.5)  # (N*C, 2), (point, camera) order
+    ok = np.isfinite(uv).all(axis=1)
+    u, v = np.where(ok, uv[:, 0], -1).astype(np.intp), np.where(ok, uv[:, 1], -1).astype(np.intp)
+    ok &= (u >= 0) & (v >= 0) & (u < W) & (v < Hh)
+    lab, cam = np.repeat(label, C), np.tile(np.arange(C), len(X))
+    out = np.zeros((n_labels, C, Hh, W), dtype=bool)
+    out[lab[ok], cam[ok], v[ok], u[ok]] = True
+    return out
+
+
 def grow(mask: np.ndarray) -> np.ndarray:
     """(..., h, w) bool -> the same grown by one pixel (3x3 dilation of the last two axes)."""
     rows = mask.copy()
@@ -131,6 +162,89 @@ def grow(mask: np.ndarray) -> np.ndarray:
     out[..., :, 1:] |= rows[..., :, :-1]
     out[..., :, :-1] |= rows[..., :, 1:]
     return out
+
+
+@dataclass(frozen=True)
+class Bare:
+    """The silhouette no part of the model explains (``bare_silhouette``), per group (G,): reach,
+    its pixels within the group's reach; nearest, those of them nearer to the group's projected
+    points than to any other group's that reaches them; footprint, the silhouette pixels the
+    group's own points cover (1 where nothing is bare: not computed)."""
+
+    reach: np.ndarray
+    nearest: np.ndarray
+    footprint: np.ndarray
+
+
+def limb_reach(model: TrackModel, groups: Sequence[Group]) -> tuple[np.ndarray, np.ndarray]:
+    """Each group's root joint (G,) (the joint whose child is the group's first part; -1 for the
+    root's group) and its reach (G,) metres: at the reference pose, the distance from that joint's
+    centre to the group's farthest point (0 for the root's group)."""
+    tree = model.tree
+    ref = model.world(model.reference_pose)
+    centres = tree.joint_centres(model.reference_pose)
+    joints, reach = np.full(len(groups), -1), np.zeros(len(groups))
+    for g, group in enumerate(groups):
+        if 0 in group.parts:
+            continue
+        joints[g] = tree.children.index(int(group.parts[0]))
+        on = np.isin(model.part, group.parts)
+        reach[g] = np.linalg.norm(ref[on] - centres[joints[g]], axis=1).max()
+    return joints, reach
+
+
+def point_spacing(model: TrackModel) -> float:
+    """The 90th percentile (metres) of the distance from each model point to the nearest other
+    point of its part: how far apart the points a part's footprint is splatted from lie."""
+    near = [cKDTree(x).query(x, k=2)[0][:, 1] for x in model.points if len(x) > 1]
+    return float(np.percentile(np.concatenate(near), 90)) if near else 0.0
+
+
+def bare_silhouette(
+    model: TrackModel, frame: FrameImages, pose: np.ndarray, groups: Sequence[Group], width: int, spacing: float
+) -> Bare:
+    """The silhouette pixels no model point at ``pose`` (n_dof,) projects near, opened by 3x3 (the
+    slivers an estimated model thinner than the subject leaves along the contours go), on the
+    pyramid level nearest ``width`` px wide, counted per group within its reach (``limb_reach``:
+    the disc its root joint's centre and reach project to, in each camera), where a limb lost onto
+    the body would have to be, and nearest to it. Near: within r pixels (a (2r+1)^2 square), r the
+    points' ``spacing`` (``point_spacing``, metres) at the subject's depth rounded up (at least 1),
+    so that the holes between sparse points count as covered (a 200-point-a-part model at 160x120
+    left 5% of an arm's footprint bare at r = 1). ``groups`` must cover every part once. About 3 ms
+    a frame (8 cameras, 160 px, 6000 points); the silhouettes binned from the frame's own
+    (``binned_masks``)."""
+    factor = 2 ** (coverage_levels(frame, width) - 1)
+    masks, rig = binned_masks(frame.masks, factor), frame.rig
+    size = masks.shape[2], masks.shape[1]
+    G = len(groups)
+    group_of = np.empty(len(model.tree.part_names), dtype=np.intp)
+    for g, group in enumerate(groups):
+        group_of[group.parts] = g
+    X = model.world(pose)
+    depth = np.median(np.linalg.norm(frame.centres - pose[3:6], axis=1))
+    r = max(1, int(np.ceil(spacing * float(np.median(rig.K2[:, 0, 0])) / factor / max(float(depth), 1e-9))))
+    near = splat(rig, size, X, np.zeros(len(X), np.intp), 1, factor)[0]
+    for _ in range(r):
+        near = grow(near)
+    bare = masks & ~near
+    bare = grow(~grow(~bare))  # opening: erode, then dilate
+    cam, v, u = np.nonzero(bare)
+    counts = np.zeros((2, G), dtype=np.int64)
+    if not len(cam):  # the usual case: no more work
+        return Bare(counts[0], counts[1], np.ones(G, dtype=np.int64))
+    hit = splat(rig, size, X, group_of[model.part], G, factor)  # (G, C, h, w)
+    joints, reach = limb_reach(model, groups)
+    limbs = np.flatnonzero(joints >= 0)
+    proj = rig.project(model.tree.joint_centres(pose)[joints[limbs]])
+    uv = ((proj.uv + 0.5) / factor - 0.5).reshape(len(limbs), -1, 2)  # (L, C, 2)
+    radius = rig.K2[:, 0, 0] / factor * reach[limbs, None] * proj.inv_z.reshape(len(limbs), -1)  # (L, C) px
+    inside = np.hypot(uv[:, cam, 0] - u, uv[:, cam, 1] - v) <= radius[:, cam]  # (L, n bare)
+    away = np.stack([[cv2.distanceTransform((~m).astype(np.uint8), cv2.DIST_L2, 3) for m in hit[g]] for g in limbs])
+    nearest = np.argmin(np.where(inside, away[:, cam, v, u], np.inf), axis=0)
+    counts[0, limbs] = inside.sum(axis=1)
+    counts[1, limbs] = np.bincount(nearest[inside.any(axis=0)], minlength=len(limbs))
+    footprint = (grow(hit) & masks).sum(axis=(1, 2, 3))
+    return Bare(counts[0], counts[1], footprint)
 
 
 def segment_axes(model: TrackModel) -> np.ndarray:
@@ -172,16 +286,14 @@ def limb_hypotheses(model: TrackModel, group: Group, pose: np.ndarray, options: 
     of the group pointing its segment along ``directions`` sphere directions with ``twists``
     twists, each hinge at each of ``hinge_deg`` (all combinations)."""
     tree = model.tree
-    slices = list(tree.dof_slices().values())[2:]
+    slices = tree.joint_slices()
     axes = segment_axes(model)
     dirs = fibonacci_sphere(options.directions)
     twists = 2 * np.pi * np.arange(options.twists) / options.twists
     hinges = np.radians(options.hinge_deg)
     out = pose[None].copy()
-    for j in range(len(tree.joint_names)):
+    for j in group_joints(model, group):
         sl = slices[j]
-        if sl.start not in group.dofs:
-            continue
         values = hinges[:, None] if tree.is_hinge[j] else pointing(axes[j], dirs, twists)
         out = np.repeat(out, len(values), axis=0)
         out[:, sl] = np.tile(values, (len(out) // len(values), 1))
@@ -194,8 +306,8 @@ def twisted(model: TrackModel, group: Group, pose: np.ndarray, twists_deg: Seque
     (the mirror: an elbow bent one way, or the upper arm turned half a turn and the elbow bent the
     other way, casts the same silhouette). Empty when the group has no ball joint."""
     tree = model.tree
-    slices = list(tree.dof_slices().values())[2:]
-    joints = [j for j in range(len(tree.joint_names)) if slices[j].start in group.dofs]
+    slices = tree.joint_slices()
+    joints = group_joints(model, group)
     balls = [j for j in joints if not tree.is_hinge[j]]
     if not balls:
         return np.empty((0, len(pose)))
@@ -210,9 +322,14 @@ def twisted(model: TrackModel, group: Group, pose: np.ndarray, twists_deg: Seque
     return np.concatenate([out, mirrored])
 
 
+def group_joints(model: TrackModel, group: Group) -> np.ndarray:
+    """Indices of the joints that move the group's parts (their child is one), in joint order."""
+    return np.flatnonzero(np.isin(model.tree.children, group.parts))
+
+
 def subsample(model: TrackModel, parts: np.ndarray, n: int) -> np.ndarray:
     """Indices of up to ``n`` evenly spread model points on each of ``parts``."""
-    out = []
+    out = [np.zeros(0, np.intp)]
     for p in parts:
         idx = np.flatnonzero(model.part == p)
         out.append(idx[evenly_spread(len(idx), n)])
@@ -281,27 +398,43 @@ class LimbFix:
 
 class LimbScorer:
     """Scores poses of one limb in one frame, the rest of the body held at ``pose``: silhouette
-    coverage on the coarse level (``Coverage``) and the limb's fit error; ``best`` applies
-    ``choose``."""
+    coverage (``Coverage``) and the limb's fit error; ``best`` applies ``choose``. The search grid
+    is scored coarsely (``search_width``, ``points_per_part``: cheap for a thousand poses), the few
+    it keeps and the candidates ``best`` compares finely (``bare_width``, ``fine_points``): at 80 px
+    a forearm is a pixel wide, and the arm the T-pose clip lost explained 17 px fewer of 1766 than
+    the true one, within the choice's tolerance; at 160 px, 158 fewer of 7002."""
 
     def __init__(self, model: TrackModel, frame: FrameImages, pose: np.ndarray, group: Group, options: RecoveryOptions):
         self.model, self.frame, self.group, self.options = model, frame, group, options
         others = np.setdiff1d(np.arange(len(model.tree.part_names)), group.parts)
-        self.limb_points = subsample(model, group.parts, options.points_per_part)
-        base = place(model, pose, subsample(model, others, options.points_per_part))[0]
-        self.coverage = Coverage(coverage_level(frame, options.search_width), base)
+        self.levels: list[tuple[np.ndarray, Coverage]] = []
+        for width, n in ((options.search_width, options.points_per_part), (options.bare_width, options.fine_points)):
+            base = place(model, pose, subsample(model, others, n))[0]
+            self.levels.append((subsample(model, group.parts, n), Coverage(coverage_level(frame, width), base)))
 
-    def mismatch(self, poses: np.ndarray) -> np.ndarray:
-        """(H,) silhouette mismatch (pixels) of the limb at each of poses (H, n_dof)."""
-        return self.coverage.mismatch(place(self.model, poses, self.limb_points))
+    def mismatch(self, poses: np.ndarray, fine: bool = True) -> np.ndarray:
+        """(H,) silhouette mismatch (pixels) of the limb at each of poses (H, n_dof), on the fine
+        level or the coarse one."""
+        points, coverage = self.levels[int(fine)]
+        return coverage.mismatch(place(self.model, poses, points))
 
-    def best(self, poses: np.ndarray, fit: FitOptions) -> tuple[int, np.ndarray]:
-        """The index ``choose`` keeps of poses (K, n_dof), poses[0] the reference candidate, and the
-        (K,) fit errors."""
-        err = group_errors_at(self.model, self.frame, poses, self.group, fit)
-        tol = self.options.coverage_tol * self.coverage.total
+    def search(self, grid: np.ndarray) -> list[int]:
+        """Indices of the ``refine`` best poses of ``grid`` (H, n_dof) that differ by more than
+        twice ``min_move`` at some joint or tip: the ``rescore`` best such by the coarse mismatch,
+        scored again finely."""
         o = self.options
-        return choose(self.mismatch(poses), err, tol, o.error_slack, o.keep_margin), err
+        marks = limb_landmarks(self.model, self.group, grid)
+        coarse = distinct_best(self.mismatch(grid, fine=False), marks, o.rescore, 2 * o.min_move)
+        fine = distinct_best(self.mismatch(grid[coarse]), marks[coarse], o.refine, 2 * o.min_move)
+        return [coarse[i] for i in fine]
+
+    def best(self, poses: np.ndarray, fit: FitOptions) -> tuple[int, np.ndarray, np.ndarray]:
+        """The index ``choose`` keeps of poses (K, n_dof), poses[0] the reference candidate, the
+        (K,) fit errors and the (K,) fine mismatches."""
+        err = group_errors_at(self.model, self.frame, poses, self.group, fit)
+        tol = self.options.coverage_tol * self.levels[1][1].total
+        o, mismatch = self.options, self.mismatch(poses)
+        return choose(mismatch, err, tol, o.error_slack, o.keep_margin), err, mismatch
 
 
 def recover_limb(
@@ -312,30 +445,44 @@ def recover_limb(
     group: Group,
     solve: SolveOptions,
     options: RecoveryOptions = DEFAULT_RECOVERY,
+    usual: float = -np.inf,
 ) -> LimbFix:
     """Re-acquire ``group`` in ``frame``: the tracked pose (n_dof,) against LM fits from the
     previous frame's limb (``previous``, or None), from the tracked limb twisted and mirrored
-    (``twisted``) and from the ``refine`` best search hypotheses, kept by ``choose``."""
+    (``twisted``) and from the ``refine`` best search hypotheses (``LimbScorer.search``), kept by
+    ``choose``. The cheap hypotheses come first, in stages (previous; twists and mirrors; the
+    search): the attempt stops after a stage whose choice is a recovery that explains the
+    silhouettes no worse than the tracked fit with a fit error at most ``usual`` (the limb's error
+    in its recent frames times ``error_jump``: back to normal; -inf: never stop early)."""
     scorer = LimbScorer(model, frame, tracked, group, options)
-    grid = limb_hypotheses(model, group, tracked, options)
-    best = distinct_best(
-        scorer.mismatch(grid), limb_landmarks(model, group, grid), options.refine, 2 * options.min_move
-    )
-    starts = [("previous", _with_limb(tracked, previous, group))] if previous is not None else []
     turned = twisted(model, group, tracked, options.twists_deg)
     half = len(turned) // 2
-    starts += [("twist" if i < half else "mirror", p) for i, p in enumerate(turned)]
-    starts += [("search", grid[i]) for i in best]
-    candidates = [("tracked", tracked)] + [(s, fit_frame(model, frame, p, [group], solve).pose) for s, p in starts]
-    poses = np.stack([p for _, p in candidates])
-    marks = limb_landmarks(model, group, poses)
-    moved = np.linalg.norm(marks - marks[0], axis=-1).max(axis=1)  # (K,) metres from the tracked fit
-    i, err = scorer.best(poses, solve.fit)
-    turn = turn_deg(model, group, poses[0], poses[i])
-    # a turn the silhouettes cannot see (a twist, a mirror) is kept only back towards the last frame:
-    # an estimated model's colours can drag a straight arm's twist away from its motion (the demo)
-    back = previous is None or turn_deg(model, group, poses[i], previous) < turn_deg(model, group, poses[0], previous)
-    recovered = i > 0 and (moved[i] > options.min_move or (turn > options.min_turn_deg and back))
+
+    def search() -> list[tuple[str, np.ndarray]]:
+        grid = limb_hypotheses(model, group, tracked, options)
+        return [("search", grid[i]) for i in scorer.search(grid)]
+
+    stages: list[Callable[[], list[tuple[str, np.ndarray]]]] = [
+        lambda: [("previous", _with_limb(tracked, previous, group))] if previous is not None else [],
+        lambda: [("twist" if i < half else "mirror", p) for i, p in enumerate(turned)],
+        search,
+    ]
+    candidates: list[tuple[str, np.ndarray]] = [("tracked", tracked)]
+    for stage in stages:
+        candidates += [(s, fit_frame(model, frame, p, [group], solve).pose) for s, p in stage()]
+        poses = np.stack([p for _, p in candidates])
+        marks = limb_landmarks(model, group, poses)
+        moved = np.linalg.norm(marks - marks[0], axis=-1).max(axis=1)  # (K,) metres from the tracked fit
+        i, err, mismatch = scorer.best(poses, solve.fit)
+        turn = turn_deg(model, group, poses[0], poses[i])
+        # a turn the silhouettes cannot see (a twist, a mirror) is kept only back towards the last frame:
+        # an estimated model's colours can drag a straight arm's twist away from its motion (the demo)
+        back = previous is None or turn_deg(model, group, poses[i], previous) < turn_deg(
+            model, group, poses[0], previous
+        )
+        recovered = i > 0 and (moved[i] > options.min_move or (turn > options.min_turn_deg and back))
+        if recovered and err[i] <= usual and mismatch[i] <= mismatch[0]:
+            break
     return LimbFix(poses[i], float(err[i]), bool(recovered), candidates[i][0])
 
 
@@ -349,7 +496,7 @@ def group_errors_at(
 def turn_deg(model: TrackModel, group: Group, a: np.ndarray, b: np.ndarray) -> float:
     """The largest rotation (degrees) between poses a and b (n_dof,) of any joint of the group."""
     tree = model.tree
-    joints = np.flatnonzero(np.isin(tree.children, group.parts))
+    joints = group_joints(model, group)
     R = tree.joint_rotations(np.stack([a, b]))[:, joints]
     return float(rotation_angle_deg(np.swapaxes(R[0], -1, -2) @ R[1]).max()) if len(joints) else 0.0
 

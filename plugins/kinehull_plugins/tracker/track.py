@@ -16,7 +16,18 @@ from .groups import Group, limbs, whole
 from .inputs import MIN_VIEWS, views_of_subject
 from .model import TrackModel
 from .prediction import predict
-from .recovery import DEFAULT_RECOVERY, LimbScorer, RecoveryOptions, recover_limb, suspicion
+from .recovery import (
+    DEFAULT_RECOVERY,
+    Bare,
+    LimbFix,
+    LimbScorer,
+    RecoveryOptions,
+    bare_silhouette,
+    limb_landmarks,
+    point_spacing,
+    recover_limb,
+    suspicion,
+)
 from .solve import DEFAULT_SOLVE, SolveOptions, fit_frame, group_checks, group_errors
 
 METHODS = ("hierarchical", "all-at-once")
@@ -87,6 +98,7 @@ def track(
     result = TrackResult(poses, tuple(g.name for g in limb_groups), errors, seconds, evals, np.zeros(F, bool))
     cuts = []
     fitted: list[int] = []
+    spacing = point_spacing(model)
     # One BLAS thread, as in the aligner: the products are small and a threaded BLAS spins between them.
     with threadpool_limits(limits=1, user_api="blas"):
         for k, frame in enumerate(frames):
@@ -109,7 +121,7 @@ def track(
             errors[k] = checks.error
             if options.recovery.enabled:
                 previous = fitted[-1] if fitted else None
-                _recover(model, frame, k, result, limb_groups, history, options, previous, checks.outside)
+                _recover(model, frame, k, result, limb_groups, history, options, previous, checks.outside, spacing)
             fitted.append(k)
             seconds[k], evals[k] = time.perf_counter() - t0, fit.n_evals
             if progress is not None:
@@ -142,43 +154,91 @@ def _recover(
     options: TrackOptions,
     previous: int | None,
     outside: np.ndarray,
+    spacing: float,
 ) -> None:
     """Check frame k's limbs (not the root: its group is the whole body's anchor) and re-acquire
     the suspect ones in place, the most suspect first: a lost limb raises its neighbours' errors
-    too (it hides their points), and they are judged again once it is back. A limb is suspect when
-    its error jumps (``suspicion`` over ``error_jump``) or ``outside`` (L,), its share of points
-    outside the silhouettes, exceeds ``outside_share``; the larger of the two multiples ranks it.
+    too (it hides their points), and they are judged again once it is back (``suspicions``).
     Every error kept enters its limb's history."""
     rec = options.recovery
     recent = [h[-rec.history :] for h in history]
     tried: set[int] = set()
+    if outside[0] > rec.outside_share or suspicion(float(result.limb_error[k, 0]), recent[0]) > rec.torso_jump:
+        # the torso lost: every limb hangs from it, so the whole body is searched again
+        result.attempts.append((k, limb_groups[0].name))
+        before = None if previous is None else result.poses[previous]
+        fix = recover_torso(model, frame, result.poses[k], before, options.solve, rec)
+        what = f"re-acquired from the {fix.source} (error {fix.error:.1f})" if fix.recovered else "not re-acquired"
+        result.messages.append(
+            f"frame {frame.label or k}: the torso looks lost (fit error {result.limb_error[k, 0]:.1f}, recent median "
+            f"{np.median(recent[0]) if recent[0] else np.nan:.1f}, {100 * outside[0]:.0f}% of its points outside the "
+            f"silhouettes); {what}"
+        )
+        if fix.recovered:
+            result.recoveries.append((k, limb_groups[0].name))
+            history[0].clear()  # its error at the new pose is the new normal (a turned body is seen anew)
+            result.poses[k] = fix.pose
+            checks = group_checks(model, frame, fix.pose, limb_groups, options.solve.fit, rec.outside_px)
+            result.limb_error[k], outside = checks.error, checks.outside
+    bare = bare_silhouette(model, frame, result.poses[k], limb_groups, rec.bare_width, spacing)
     while True:
-        ratio = [
-            max(suspicion(float(result.limb_error[k, g]), recent[g]) / rec.error_jump, outside[g] / rec.outside_share)
-            if g and g not in tried
-            else 0.0
-            for g in range(len(limb_groups))
-        ]
-        g = int(np.argmax(ratio))
-        if ratio[g] <= 1.0:
+        ratio, order = suspicions(result.limb_error[k], recent, outside, bare, rec)
+        suspect = np.flatnonzero(ratio > 1.0)
+        suspect = suspect[~np.isin(suspect, list(tried))]
+        if not len(suspect):
             break
+        g = int(suspect[np.argmax(order[suspect])])
         tried.add(g)
         group, err, share = limb_groups[g], float(result.limb_error[k, g]), float(outside[g])
         result.attempts.append((k, group.name))
         before = None if previous is None else result.poses[previous]
-        fix = recover_limb(model, frame, result.poses[k], before, group, options.solve, rec)
+        usual = rec.error_jump * float(np.median(recent[g])) if recent[g] else -np.inf
+        fix = recover_limb(model, frame, result.poses[k], before, group, options.solve, rec, usual)
         if fix.recovered:
             result.recoveries.append((k, group.name))
             result.messages.append(
                 f"frame {frame.label or k}: limb {group.name!r} lost (fit error {err:.1f}, recent median "
                 f"{np.median(recent[g]) if recent[g] else np.nan:.1f}, {100 * share:.0f}% of its points outside the "
-                f"silhouettes); re-acquired from the {fix.source} hypothesis (error {fix.error:.1f})"
+                f"silhouettes, {bare.reach[g]} px of bare silhouette in its reach); re-acquired from the "
+                f"{fix.source} hypothesis (error {fix.error:.1f})"
             )
             result.poses[k] = fix.pose
             checks = group_checks(model, frame, fix.pose, limb_groups, options.solve.fit, rec.outside_px)
             result.limb_error[k], outside = checks.error, checks.outside
+            bare = bare_silhouette(model, frame, fix.pose, limb_groups, rec.bare_width, spacing)
     for g in range(len(limb_groups)):
         history[g].append(float(result.limb_error[k, g]))
+
+
+def suspicions(
+    error: np.ndarray, recent: list[list[float]], outside: np.ndarray, bare: Bare, rec: RecoveryOptions
+) -> tuple[np.ndarray, np.ndarray]:
+    """(L,) how suspect each limb is, as a multiple of its nearest threshold (over 1: suspect; the
+    root's group, 0, never), and (L,) the order to try the suspects in (the largest first).
+
+    Suspect: the largest of its error over its recent median (``suspicion``) against
+    ``error_jump``, its share of points outside the silhouettes (``outside`` (L,)) against
+    ``outside_share``, and the bare silhouette in its reach (``bare``) as a share of its footprint
+    against ``bare_share``. The bare silhouette sees a limb lost onto the body with no jump (lost
+    in the first frames, or for good: its history is the bad one). An error jump counts only with
+    some evidence in the silhouettes (``confirm_share`` of bare silhouette or of points outside):
+    without, on calm clips, all of them were false alarms (CMU 131_01: 4 with the true surface, 16
+    with an EM-built model; the noisy kick 31 for 4 recoveries).
+
+    The order: first the limbs with evidence of their own (a confirmed jump, points outside), the
+    largest first; then those suspect by the bare silhouette alone, by the bare pixels nearest to
+    them: several limbs reach a lost one's place (the T-pose clip's hanging arm is within the leg's
+    reach, and nearer to it than to the folded arm), so the bare pixels tell which limb is lost
+    less well than a limb's own evidence."""
+    footprint = np.maximum(bare.footprint, 1)
+    jump = np.array([suspicion(float(e), h) for e, h in zip(error, recent)]) / rec.error_jump
+    seen = (bare.reach > rec.confirm_share * footprint) | (outside > rec.confirm_share)
+    direct = np.maximum(np.where(seen, jump, 0.0), outside / rec.outside_share)
+    ratio = np.maximum(direct, bare.reach / footprint / rec.bare_share)
+    nearest = bare.nearest / footprint
+    order = np.where(direct > 1.0, direct, nearest / (1.0 + nearest))  # the second kind below 1
+    ratio[0] = order[0] = 0.0
+    return ratio, order
 
 
 def silhouette_centre(frame: FrameImages) -> np.ndarray:
@@ -219,21 +279,9 @@ def auto_start(
     only the silhouettes see. Returns (n_dof,)."""
     ref = model.reference_pose
     groups = limbs(model.tree)
-    torso = groups[0]
-    centroid = model.world(ref).mean(axis=0)
-    target = silhouette_centre(frame)
-    best, best_cost = ref, np.inf
     hinge_dofs = {s.start for name, s in model.tree.dof_slices().items() if name in model.tree.hinge_names}
     with threadpool_limits(limits=1, user_api="blas"):
-        for h in range(headings):
-            turn = Rotation.from_rotvec([0.0, 0.0, 2 * np.pi * h / headings])
-            pose = ref.copy()
-            pose[:3] = (turn * Rotation.from_rotvec(ref[:3])).as_rotvec()
-            pose[3:6] = target + turn.apply(ref[3:6] - centroid)
-            pose = fit_frame(model, frame, pose, [torso], options).pose
-            cost = group_errors(model, frame, pose, [torso], options.fit)[0]
-            if cost < best_cost:
-                best, best_cost = pose, cost
+        best = best_heading(model, frame, ref, headings, options)
         for group in groups[1:]:
             hinges = [k for k in group.dofs if k in hinge_dofs]
             tries = []
@@ -243,3 +291,51 @@ def auto_start(
                 tries.append(fit_frame(model, frame, start, [group], options).pose)
             best = tries[LimbScorer(model, frame, best, group, recovery).best(np.stack(tries), options.fit)[0]]
     return best
+
+
+def best_heading(
+    model: TrackModel, frame: FrameImages, pose: np.ndarray, headings: int, options: SolveOptions
+) -> np.ndarray:
+    """``pose`` (n_dof,) with its model's centroid put on ``silhouette_centre``, turned about world
+    z to each of ``headings`` directions (the first its own), the torso of each fitted (6 DOF, the
+    joints as in ``pose``): the one with the least torso error (n_dof,)."""
+    torso = limbs(model.tree)[0]
+    centroid = model.world(pose).mean(axis=0)
+    target = silhouette_centre(frame)
+    best, best_cost = pose, np.inf
+    for h in range(headings):
+        turn = Rotation.from_rotvec([0.0, 0.0, 2 * np.pi * h / headings])
+        start = pose.copy()
+        start[:3] = (turn * Rotation.from_rotvec(pose[:3])).as_rotvec()
+        start[3:6] = target + turn.apply(pose[3:6] - centroid)
+        start = fit_frame(model, frame, start, [torso], options).pose
+        cost = group_errors(model, frame, start, [torso], options.fit)[0]
+        if cost < best_cost:
+            best, best_cost = start, cost
+    return best
+
+
+def recover_torso(
+    model: TrackModel,
+    frame: FrameImages,
+    tracked: np.ndarray,
+    previous: np.ndarray | None,
+    solve: SolveOptions,
+    options: RecoveryOptions,
+    headings: int = 12,
+) -> LimbFix:
+    """Re-acquire the whole body in ``frame`` when its torso (the root every limb hangs from) is
+    lost: the tracked pose (n_dof,) against the body refitted (torso, then each limb) from the
+    previous frame's pose and from the first frame's heading search (``best_heading``) with the
+    tracked joints, kept by ``recovery.choose`` over the whole body (silhouette coverage, then the
+    fit error over all points)."""
+    groups = limbs(model.tree)
+    starts = [("previous", previous)] if previous is not None else []
+    starts.append(("heading search", best_heading(model, frame, tracked, headings, solve)))
+    candidates = [("tracked", tracked)] + [(s, fit_frame(model, frame, p, groups, solve).pose) for s, p in starts]
+    poses = np.stack([p for _, p in candidates])
+    body = whole(model.tree)
+    i, err, _ = LimbScorer(model, frame, tracked, body, options).best(poses, solve.fit)
+    marks = limb_landmarks(model, body, poses)
+    moved = float(np.linalg.norm(marks[i] - marks[0], axis=-1).max())
+    return LimbFix(poses[i], float(err[i]), bool(i > 0 and moved > options.min_move), candidates[i][0])
