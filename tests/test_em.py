@@ -65,43 +65,22 @@ def test_subset_keeps_the_chosen_points_and_their_segments():
         pts.subset([np.ones(4, bool)])
 
 
-def test_a_two_cycle_is_told_from_labels_still_settling():
-    from kinehull_plugins.segmentation.em import is_two_cycle
+def test_a_two_cycle_or_a_drift_is_told_from_labels_still_settling():
+    from kinehull_plugins.segmentation.em import tolerance_stop
 
-    assert is_two_cycle(36, 0, 40_000, 0.002)  # 36 CSPs flip back and forth
-    assert is_two_cycle(36, 18, 40_000, 0.002) and not is_two_cycle(36, 19, 40_000, 0.002)
-    assert not is_two_cycle(36, 0, 40_000, 0.0)  # off
-    assert not is_two_cycle(100, 0, 40_000, 0.002)  # too many to stop on
-    assert not is_two_cycle(0, 0, 40_000, 0.002)  # a fixed point is no cycle
-
-
-def test_jointed_poses_carry_the_joint_with_the_parent():
-    from scipy.spatial.transform import Rotation
-
-    from kinehull_plugins.segmentation.em import jointed_poses
-
-    rng = np.random.default_rng(0)
-    F, Y = 4, np.array([0.3, 0.1, 1.2])
-    M_A, M_B = np.tile(np.eye(4), (F, 1, 1)), np.tile(np.eye(4), (F, 1, 1))
-    M_A[:, :3, :3] = Rotation.from_rotvec(rng.normal(0, 0.05, (F, 3))).as_matrix()
-    M_B[:, :3, :3] = Rotation.from_rotvec(rng.normal(0, 0.5, (F, 3))).as_matrix()
-    M_A[:, :3, 3], M_B[:, :3, 3] = rng.normal(0, 0.02, (F, 3)), rng.normal(0, 0.1, (F, 3))
-    fixed, gap_mm, gap_deg = jointed_poses(M_A, M_B, Y)
-    np.testing.assert_allclose(fixed[:, :3, :3], M_B[:, :3, :3])  # a ball: the rotation is the child's own
-    np.testing.assert_allclose(gap_deg, 0, atol=1e-6)
-    np.testing.assert_allclose(fixed[:, :3, :3] @ Y + fixed[:, :3, 3], M_A[:, :3, :3] @ Y + M_A[:, :3, 3], atol=1e-12)
-    np.testing.assert_allclose(gap_mm, np.linalg.norm(fixed[:, :3, 3] - M_B[:, :3, 3], axis=1) * 1000)
-    assert gap_mm.min() > 1
-    # a hinge about a: the child's relative rotation keeps its twist about a and loses its swing
-    a = np.array([0.0, 0.6, 0.8])
-    twist = np.array([0.1, 0.7, 1.4, -0.5])
-    swing = Rotation.from_rotvec(np.cross(a, [1.0, 0, 0]) * 0.05).as_matrix()  # 2.9 deg off the hinge
-    M_B[:, :3, :3] = M_A[:, :3, :3] @ Rotation.from_rotvec(twist[:, None] * a).as_matrix() @ swing
-    hinged, _, off = jointed_poses(M_A, M_B, Y, a)
-    rel = np.swapaxes(M_A[:, :3, :3], 1, 2) @ hinged[:, :3, :3]
-    np.testing.assert_allclose(rel, Rotation.from_rotvec(twist[:, None] * a).as_matrix(), atol=1e-3)
-    np.testing.assert_allclose(off, np.degrees(0.05 * np.linalg.norm(np.cross(a, [1.0, 0, 0]))), rtol=0.02)
-    np.testing.assert_allclose(hinged[:, :3, :3] @ Y + hinged[:, :3, 3], M_A[:, :3, :3] @ Y + M_A[:, :3, 3], atol=1e-12)
+    total, share = 40_000, 0.002  # at most 80 changes
+    assert tolerance_stop([900, 36], 0, total, share, 3) == "2-cycle"  # 36 CSPs flip back and forth
+    assert tolerance_stop([900, 36], 18, total, share, 3) == "2-cycle"
+    assert tolerance_stop([900, 36], 19, total, share, 3) is None  # more than half new: still settling
+    assert tolerance_stop([900, 36], 0, total, 0.0, 3) is None  # off
+    assert tolerance_stop([900, 100], 0, total, share, 3) is None  # too many to stop on
+    assert tolerance_stop([900, 0], 0, total, share, 3) is None  # a fixed point is no cycle
+    assert tolerance_stop([36], None, total, share, 3) is None  # no iteration two before
+    # a drift: a few labels move on every iteration, never back
+    assert tolerance_stop([900, 40, 30, 16], 46, total, share, 3) == "drift"
+    assert tolerance_stop([900, 40, 30, 16], 46, total, share, 0) is None  # off
+    assert tolerance_stop([900, 300, 30, 16], 46, total, share, 3) is None  # not three small in a row
+    assert tolerance_stop([40, 16], None, total, share, 3) is None
 
 
 def test_scores_of_joints_and_segmentation_on_known_cases():

@@ -8,13 +8,10 @@ from __future__ import annotations
 
 import numpy as np
 from pydantic import Field
-from scipy.spatial.transform import Rotation
 
 from kinehull.artifacts import Metrics, MultiViewSequence, RigidMotions, Segmentation, SurfacePoints
-from kinehull.geometry.rigid import rotation_angle_deg
 from kinehull.stage import Context, Params, Port, Slot, Stage, StageError
 from kinehull_plugins.aligner.frame_store import shared_frames
-from kinehull_plugins.joints.solve import JointSolveError, robust_joint_fit
 
 from .inputs import describe_capture, frames_subset
 from .neighbour_poses import neighbour_poses, pose_gaps
@@ -22,8 +19,6 @@ from .refiner import changes
 
 #: A frame is also re-aligned when its neighbours put the part's centroid this far (m) from its pose.
 REPAIR_M = 0.02
-#: s3/s1 under which the joint the EM holds a part to is a hinge (pipelines/joint.toml's rank_tol).
-JOINT_RANK_TOL = 0.15
 #: Rounds of re-alignment per part and iteration: a repaired frame makes a better prediction for the next.
 REPAIR_ROUNDS = 2
 
@@ -41,7 +36,14 @@ class EmParams(Params):
         ge=0,
         le=1,
         description="stop, converged within tolerance, when at most this share of the CSPs changed and most of "
-        "them changed back to their labels of two iterations before (a 2-cycle; 0: off)",
+        "them changed back to their labels of two iterations before (a 2-cycle), or when settle_iterations "
+        "iterations in a row each changed at most this share (a drift; 0: neither)",
+    )
+    settle_iterations: int = Field(
+        3,
+        ge=0,
+        description="iterations in a row of at most cycle_share changes that stop the loop within tolerance "
+        "(labels drifting a few at a time, neither settling nor cycling; 0: off)",
     )
     min_points: int = Field(10, ge=3, description="fewer CSPs of a part in a frame is an error")
     cold_iterations: int = Field(
@@ -53,15 +55,6 @@ class EmParams(Params):
         ge=0,
         description="re-align a part's frames whose pose is this far from their neighbours' prediction, "
         "from that prediction, keeping the better fit (0: off)",
-    )
-    joint_repair_mm: float = Field(
-        0.0,
-        ge=0,
-        description="re-align part q >= 1's frames that carry its joint with part 0 this far (mm) from where "
-        "part 0 does (or turn joint_repair_deg off its hinge), from the jointed pose, keeping the better fit (0: off)",
-    )
-    joint_repair_deg: float = Field(
-        3.0, gt=0, description="with joint_repair_mm: also re-align frames whose rotation is this far off the hinge"
     )
 
 
@@ -134,7 +127,7 @@ class Em(Stage):
         changed: list[int] = []  # what the stopping test counts, per iteration
         relabelled: list[int] = []  # every label change, neither included
         converged = cycled = False
-        history = [seg]  # every iteration's labels, for the 2-cycle test
+        history = [seg]  # the last three iterations' labels, for the 2-cycle test
         motions: RigidMotions | None = None
         for k in range(p.max_iterations):
             ctx.progress("EM iterations", k, p.max_iterations)
@@ -150,18 +143,6 @@ class Em(Stage):
                 fitted: RigidMotions = out["motions"]  # type: ignore[assignment]
                 if p.repair_deg > 0 and "motions" in aligner.inputs and len(sequence) >= 3:
                     fitted = repair_part(ctx, aligner, p.aligner, fitted, part_points, sequence, p.repair_deg)
-                if p.joint_repair_mm > 0 and q > 0 and "motions" in aligner.inputs:
-                    fitted = joint_repair(
-                        ctx,
-                        aligner,
-                        p.aligner,
-                        part_motions[0],
-                        fitted,
-                        part_points,
-                        sequence,
-                        p.joint_repair_mm,
-                        p.joint_repair_deg,
-                    )
                 part_motions.append(fitted)
             motions = stack_motions(part_motions, seg.part_names)  # type: ignore[arg-type]
             out = ctx.run_stage(refiner, points=points, sequence=sequence, motions=motions, segmentation=seg)
@@ -191,16 +172,20 @@ class Em(Stage):
             if changed[-1] <= p.tol * total:
                 converged = True
                 break
-            if len(history) == 3 and changed[-1] <= p.cycle_share * total:
-                back = int(changes(history[0], seg, points).scalars[key])
-                if is_two_cycle(changed[-1], back, total, p.cycle_share):
-                    cycled = True
-                    ctx.warn(
-                        f"EM converged within tolerance, not to a fixed point: {changed[-1]} labels changed in "
-                        f"iteration {k}, and only {back} differ from two iterations before "
-                        f"(a 2-cycle; cycle_share={p.cycle_share})"
-                    )
-                    break
+            back = int(changes(history[0], seg, points).scalars[key]) if len(history) == 3 else None
+            stop = tolerance_stop(changed, back, total, p.cycle_share, p.settle_iterations)
+            if stop is not None:
+                cycled = True
+                if stop == "2-cycle":
+                    why = f"only {back} differ from two iterations before (a 2-cycle"
+                else:
+                    last = ", ".join(map(str, changed[-p.settle_iterations :]))
+                    why = f"the last {p.settle_iterations} iterations changed {last} (a drift"
+                ctx.warn(
+                    f"EM converged within tolerance, not to a fixed point: {changed[-1]} labels changed in "
+                    f"iteration {k}, and {why}; cycle_share={p.cycle_share})"
+                )
+                break
         ctx.progress("EM iterations", len(changed), p.max_iterations)
         if not (converged or cycled):
             ctx.warn(
@@ -219,12 +204,23 @@ class Em(Stage):
         return {"segmentation": seg, "motions": motions, "convergence": convergence}
 
 
-def is_two_cycle(changed: int, back: int, total: int, share: float) -> bool:
-    """Whether the loop goes round a 2-cycle: at most ``share`` of the ``total`` CSPs ``changed`` in
-    the last iteration, and at most half as many (``back``) differ from the labels of two iterations
-    before, so most of the last changes undid the ones before them (CSPs whose Eq. 7 margin sits at
-    ``tau``, tipped back and forth by the small changes of the motions)."""
-    return 0 < changed <= share * total and 2 * back <= changed
+def tolerance_stop(changed: list[int], back: int | None, total: int, share: float, settle: int) -> str | None:
+    """Why the loop may stop with labels still changing, or None: ``"2-cycle"`` when at most
+    ``share`` of the ``total`` CSPs changed in the last iteration (``changed[-1]``, one count per
+    iteration) and at most half as many (``back``, None before the third iteration) differ from the
+    labels of two iterations before, so most of the last changes undid the ones before them (CSPs
+    whose Eq. 7 margin sits at ``tau``, tipped back and forth by the small changes of the motions);
+    ``"drift"`` when each of the last ``settle`` iterations (0: never) changed at most that share
+    (a few labels moving on each time: noisy body model, right shoulder, 16 still changing at the
+    10th iteration). Neither is a fixed point, and the loop reports them as within tolerance."""
+    small = [0 < c <= share * total for c in changed]
+    if not small[-1]:
+        return None
+    if back is not None and 2 * back <= changed[-1]:
+        return "2-cycle"
+    if settle > 0 and len(small) >= settle and all(small[-settle:]):
+        return "drift"
+    return None
 
 
 def stack_motions(parts: list[RigidMotions], names: tuple[str, ...]) -> RigidMotions:
@@ -322,68 +318,3 @@ def repair_part(
         if not kept:
             break
     return motions
-
-
-def jointed_poses(
-    M_A: np.ndarray, M_B: np.ndarray, joint: np.ndarray, axis: np.ndarray | None = None
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The child's poses M_B (F, 4, 4) held to its joint with the parent's M_A (F, 4, 4): each
-    carries ``joint`` (3,), a reference-frame point, to where M_A does, and with a hinge ``axis``
-    (3,) (unit, reference frame) the child's rotation relative to the parent is its twist about the
-    axis alone (its swing dropped). Returns the poses, how far each moved the joint (F,) in mm, and
-    how far each turned (F,) in degrees."""
-    R_A, R_B = M_A[:, :3, :3], M_B[:, :3, :3]
-    R = np.array(R_B, dtype=np.float64)
-    if axis is not None:
-        a = np.asarray(axis, dtype=np.float64) / np.linalg.norm(axis)
-        q = Rotation.from_matrix(np.swapaxes(R_A, 1, 2) @ R_B).as_quat()  # (x, y, z, w)
-        twist = 2 * np.arctan2(q[:, :3] @ a, q[:, 3])
-        R = R_A @ Rotation.from_rotvec(twist[:, None] * a).as_matrix()
-    out = np.array(M_B, dtype=np.float64)
-    out[:, :3, :3] = R
-    out[:, :3, 3] = (R_A @ joint + M_A[:, :3, 3]) - R @ joint
-    moved = np.linalg.norm((R_B @ joint + M_B[:, :3, 3]) - (R_A @ joint + M_A[:, :3, 3]), axis=1) * 1000
-    return out, moved, rotation_angle_deg(np.swapaxes(R_B, 1, 2) @ R)
-
-
-def joint_repair(
-    ctx: Context,
-    aligner: Stage,
-    slot: Slot,
-    parent: RigidMotions,
-    motions: RigidMotions,
-    points: SurfacePoints,
-    sequence: MultiViewSequence,
-    min_mm: float,
-    min_deg: float,
-) -> RigidMotions:
-    """``motions`` (one child part) with the frames that leave its joint with ``parent`` (one part)
-    re-aligned from the jointed pose (``jointed_poses``), each kept where the aligner's residual is
-    lower.
-
-    The joint of the two motions (``robust_joint_fit`` over all frames, the hinge point nearest the
-    child's CSP centroid) should move with both parts, and a hinge turns about its axis only. Where
-    the child carries the joint more than ``min_mm`` from where the parent does, or turns more than
-    ``min_deg`` off the hinge, it is aligned again from the jointed pose. Why: a forearm near the
-    end of a flexion is aligned 5-30 degrees off in a run of frames (40-frame elbow: frames 8-13,
-    10-16 degrees), too many neighbours at once for the repair step. No ground truth involved: the
-    aligner's own cost decides.
-    """
-    ref = motions.reference_frame
-    again = realigner(ctx, aligner, slot, ref)
-    if again is None:
-        return motions
-    M_A, M_B = parent.poses[0], motions.poses[0]
-    centroid = points.frames[ref]["positions"].mean(axis=0)
-    try:
-        fit = robust_joint_fit(M_A, M_B, rank_tol=JOINT_RANK_TOL, anchor=centroid, seed=int(ctx.rng().integers(2**31)))
-    except JointSolveError:
-        return motions  # the parts hardly turn apart yet: no joint to hold the child to
-    guess, gap_mm, gap_deg = jointed_poses(M_A, M_B, fit.centre, fit.axis)
-    retry = (gap_mm > min_mm) | (gap_deg > min_deg)
-    retry[ref] = False
-    if not retry.any():
-        return motions
-    fixed, kept = realign_from(ctx, again, motions, guess, np.flatnonzero(retry), points, sequence)
-    ctx.progress(f"part {motions.part_names[0]!r}: {kept} of {int(retry.sum())} frame(s) re-aligned at the joint", 1, 1)
-    return fixed
