@@ -185,6 +185,26 @@ def test_robust_variant_survives_a_fifth_of_the_frames_corrupted(exercises, join
     assert robust.residual_mm < 10.0 < plain.residual_mm
 
 
+@pytest.mark.parametrize(("joint", "deg"), [("left_elbow", 15), ("right_knee", 20)])
+def test_robust_variant_discounts_frames_swung_off_the_hinge_about_the_joint(exercises, joint, deg):
+    """Frames whose child turns far off the hinge *about the joint itself*, among frames with the
+    EM's few degrees and centimetres of error, keep their Eq. 8 mismatch within what the position
+    weights accept (the noisy elbow at full flexion: 32 degrees off with the elbow 3 cm off); the
+    swing weights discount them. Without those the axis tilts (elbow) or the hinge looks a ball (knee)."""
+    M_A, M_B, centre, axis = exercises[joint]
+    rng = np.random.default_rng(4)
+    M_A, M_B = perturbed(M_A, rng, 0.2, 1.0), perturbed(M_B, rng, 2.0, 10.0)
+    bad = np.array([9, 10, 11, 12, 13])
+    across = np.cross(axis, rng.normal(size=3))
+    swing = about(centre, np.tile(across / np.linalg.norm(across) * np.radians(deg), (len(bad), 1)))
+    M_B[bad] = M_B[bad] @ swing  # turned about the joint in the reference frame: it still carries it
+    before = robust_joint_fit(M_A, M_B, anchor=centre, rank_tol=0.15, swing_scale_deg=0, seed=0)
+    after = robust_joint_fit(M_A, M_B, anchor=centre, rank_tol=0.15, seed=0)
+    assert before.rank == 3 or angle_deg(before.axis, axis) > 2.0  # type: ignore[arg-type]
+    assert after.rank == 2 and after.axis is not None and angle_deg(after.axis, axis) < 1.0
+    assert set(bad) <= set(np.flatnonzero(after.weights <= 0.5))
+
+
 def test_robust_variant_is_deterministic_and_matches_the_plain_one_on_clean_data(exercises):
     M_A, M_B, centre, _ = exercises["left_shoulder"]
     a, b = robust_joint_fit(M_A, M_B, seed=5), robust_joint_fit(M_A, M_B, seed=5)

@@ -45,6 +45,9 @@ class JointParams(Params):
 
 class RobustJointParams(JointParams):
     scale_mm: float = Field(2.0, gt=0, description="least Cauchy scale of the per-frame Eq. 8 mismatch")
+    swing_scale_deg: float = Field(
+        2.0, ge=0, description="least Cauchy scale of each frame's swing off the shared axis (0: position weights only)"
+    )
     trials: int = Field(200, ge=1, description="random frame triples for the least-median seed")
     iterations: int = Field(20, ge=1, description="reweighting iterations at most")
 
@@ -173,6 +176,7 @@ class RobustSvdJoint(SvdJoint):
             min_frames=p.min_frames,
             min_rotation_deg=p.min_rotation_deg,
             scale_mm=p.scale_mm,
+            swing_scale_deg=p.swing_scale_deg,
             trials=p.trials,
             iterations=p.iterations,
             seed=int(ctx.rng().integers(2**31)),

@@ -19,6 +19,11 @@ from scipy.spatial.transform import Rotation
 #: frame on the studio's elbow and knee exercises gives at most ~0.01, their ball joints (shoulders,
 #: hips) at least ~0.2 (docs/joints.md); 0.05 sits between with a margin on both sides.
 DEFAULT_RANK_TOL = 0.05
+#: The swing weights' scale in robust standard deviations of the frames' swings (``swing_weights``).
+#: Measured on seven EM runs of the elbow (five noisy, one noise-free, one body-model exercise):
+#: 1.5 against 2.5 (the position weights' spread) gave a median axis error of 1.8 against 3.2 deg,
+#: and 1.79 against 1.70 deg on the noise-free one (docs/joints.md).
+SWING_SPREAD = 1.5
 #: Below this largest relative rotation (degrees) the parts do not move relative to each other.
 DEFAULT_MIN_ROTATION_DEG = 2.0
 
@@ -171,6 +176,7 @@ def robust_joint_fit(
     min_frames: int = 3,
     min_rotation_deg: float = DEFAULT_MIN_ROTATION_DEG,
     scale_mm: float = 2.0,
+    swing_scale_deg: float = 2.0,
     trials: int = 200,
     iterations: int = 20,
     seed: int = 0,
@@ -180,7 +186,10 @@ def robust_joint_fit(
     A least-median-of-squares seed (``trials`` random triples of frames, ``seed``), then
     iteratively reweighted least squares with Cauchy weights ``1 / (1 + (r / c)^2)`` per frame,
     ``c = max(scale_mm, 2.5 * 1.4826 * median(r))``: a frame whose Eq. 8 mismatch is many ``c``
-    off barely counts. Frames with weight <= 0.5 are left out of ``residual_mm``.
+    off barely counts. Then the same for the rotations (``swing_weights``, ``swing_scale_deg``;
+    0: off): a frame whose relative rotation swings far off the axis that the others share
+    counts less, kept when the fit with these weights is a hinge (a ball's frames share no axis).
+    Frames with weight <= 0.5 are left out of ``residual_mm``.
     """
     M_A, M_B = np.asarray(M_A, dtype=np.float64), np.asarray(M_B, dtype=np.float64)
     A, b = eq9_system(M_A, M_B)
@@ -205,4 +214,47 @@ def robust_joint_fit(
         if np.allclose(w_new, w, atol=1e-6):
             break
         w = w_new
-    return _fit(M_A, M_B, w, rotvecs, rank_tol, None if anchor is None else np.asarray(anchor, float))
+    at = None if anchor is None else np.asarray(anchor, float)
+    if swing_scale_deg > 0:
+        # A hinge's frames should share one axis, a ball's need not: kept only when the result is a hinge.
+        hinged = _fit(M_A, M_B, swing_weights(A, M_A, M_B, w, swing_scale_deg, iterations), rotvecs, rank_tol, at)
+        if hinged.axis is not None:
+            return hinged
+    return _fit(M_A, M_B, w, rotvecs, rank_tol, at)
+
+
+def swing_deg(R_rel: np.ndarray, axis: np.ndarray) -> np.ndarray:
+    """(F,) how far (degrees) each relative rotation R_rel (F, 3, 3) is from a rotation about the
+    unit ``axis`` (3,): the angle of its swing, what is left after its twist about the axis."""
+    q = Rotation.from_matrix(R_rel).as_quat()  # (x, y, z, w)
+    twist = Rotation.from_rotvec((2 * np.arctan2(q[:, :3] @ axis, q[:, 3]))[:, None] * axis)
+    return np.degrees(np.linalg.norm((twist.inv() * Rotation.from_matrix(R_rel)).as_rotvec(), axis=1))
+
+
+def swing_weights(
+    A: np.ndarray, M_A: np.ndarray, M_B: np.ndarray, w: np.ndarray, scale_deg: float, iterations: int
+) -> np.ndarray:
+    """(F,) frame weights ``w`` (F,) times Cauchy weights of each frame's swing (``swing_deg``) off
+    the axis the weighted frames share (the least singular vector of the weighted Eq. 9 matrix,
+    A (F, 3, 3)), reweighted until they settle; scale ``c = max(scale_deg, SWING_SPREAD * 1.4826 *
+    median)``.
+
+    Why: the Eq. 8 mismatch that the position weights test is small for a wrong forearm pose that
+    still carries the elbow (measured on the noisy elbow: a run of frames at full flexion turned
+    30-117 degrees off with the joint 2-30 cm off, the worst of them also swung 32 degrees off the
+    hinge at 2 cm). Such a frame tilts a hinge's axis, and its rank-3 component makes the hinge
+    look like a ball. For a ball joint every frame swings off any one axis, so the scale, taken
+    from the median swing, stays large and the weights near even (the studio's balls keep s3/s1
+    within 0.03 of their unweighted value)."""
+    R_rel = np.swapaxes(M_A[:, :3, :3], 1, 2) @ M_B[:, :3, :3]
+    out = w
+    for _ in range(iterations):
+        sw = np.sqrt(out)[:, None, None]
+        axis = np.linalg.svd((A * sw).reshape(-1, 3), full_matrices=False)[2][2]
+        swing = swing_deg(R_rel, axis)
+        c = max(scale_deg, SWING_SPREAD * 1.4826 * float(np.median(swing)))
+        new = w / (1.0 + (swing / c) ** 2)
+        if np.allclose(new, out, atol=1e-6):
+            break
+        out = new
+    return out
