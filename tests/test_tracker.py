@@ -99,6 +99,26 @@ def test_normal_equations_match_the_robust_rows(scene, loss):
         np.testing.assert_allclose(g, J.T @ r, rtol=1e-9, atol=1e-10 * np.abs(g).max())
 
 
+@pytest.mark.parametrize("loss", ["cauchy", "linear", "huber", "soft_l1", "arctan"])
+def test_robust_terms_equal_the_rescaled_rows(loss):
+    """``kernels.robust_terms`` (what a row adds to the normal equations, without roots) equals
+    ``lm.robustify``'s (r'², r' slope, slope²) row by row: at 0, near 0 (its series branch), on
+    both sides of huber's bend and far out, both signs. (Below 1e-7 robustify's soft_l1 loses
+    r' to cancellation in sqrt(1 + z) - 1, where r ρ' keeps it: hence the absolute tolerance, a
+    hundred-millionth of a colour unit.)"""
+    from kinehull_plugins.aligner.lm import LOSSES, robustify
+    from kinehull_plugins.tracker.kernels import robust_terms
+
+    f = 5.0
+    r = np.concatenate([[0.0, 1e-9, -1e-7], np.linspace(-60, 60, 97), [f, -f, 0.999 * f, 1.001 * f, 1e4]])
+    rn, slope = robustify(r, np.ones((len(r), 1)), loss, f)
+    assert slope is not None
+    got = np.array([robust_terms(x, LOSSES.index(loss), f) for x in r])
+    np.testing.assert_allclose(got[:, 0], rn**2, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(got[:, 1], rn * slope[:, 0], rtol=1e-9, atol=1e-8)
+    np.testing.assert_allclose(got[:, 2], slope[:, 0] ** 2, rtol=1e-9)
+
+
 def test_group_errors_equal_each_groups_own_problem(scene):
     """``group_errors`` (one pass over every point) gives each group's RMS as a problem of its own
     points and DOF would (``PoseProblem.rms``), soft limits included."""
