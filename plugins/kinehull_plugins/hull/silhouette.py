@@ -7,6 +7,8 @@ import numpy as np
 
 from kinehull.geometry.camera import Camera
 
+from .edt import mask_distance
+
 
 def sample_masks(
     camera: Camera,
@@ -42,7 +44,13 @@ def sample_masks(
 
 
 def silhouette_distance(mask: np.ndarray) -> np.ndarray:
-    """(H, W) float32 distance in pixels from each pixel to the nearest silhouette pixel (0 inside).
+    """(H, W) float32 distance in pixels from each pixel to the nearest silhouette pixel (0 inside;
+    inf everywhere for an empty mask): ``edt.mask_distance``, exact and the same every call."""
+    return mask_distance(np.ascontiguousarray(mask, dtype=bool))
+
+
+def silhouette_distance_reference(mask: np.ndarray) -> np.ndarray:
+    """``silhouette_distance`` by OpenCV's exact transform (its reference in the tests).
 
     OpenCV's exact transform is not bit-reproducible: the same mask gives two results, call after
     call, a few 1e-6 px apart (opencv-python 5.1), which is enough to move an LM run. The exact
