@@ -94,7 +94,7 @@ def track(
     errors = np.empty((F, len(limb_groups)))
     seconds, evals = np.zeros(F), np.zeros(F, dtype=np.intp)
     t = np.arange(F, dtype=np.float64) if times is None else np.asarray(times, dtype=np.float64)
-    history: list[list[float]] = [[] for _ in limb_groups]
+    history = LimbHistory([[] for _ in limb_groups], [[] for _ in limb_groups])
     result = TrackResult(poses, tuple(g.name for g in limb_groups), errors, seconds, evals, np.zeros(F, bool))
     cuts = []
     fitted: list[int] = []
@@ -150,7 +150,7 @@ def _recover(
     k: int,
     result: TrackResult,
     limb_groups: list[Group],
-    history: list[list[float]],
+    history: LimbHistory,
     options: TrackOptions,
     previous: int | None,
     outside: np.ndarray,
@@ -159,11 +159,12 @@ def _recover(
     """Check frame k's limbs (not the root: its group is the whole body's anchor) and re-acquire
     the suspect ones in place, the most suspect first: a lost limb raises its neighbours' errors
     too (it hides their points), and they are judged again once it is back (``suspicions``).
-    Every error kept enters its limb's history."""
+    Every error and outside share kept enters its limb's history."""
     rec = options.recovery
-    recent = [h[-rec.history :] for h in history]
+    recent, usual_outside = history.recent(rec.history)
     tried: set[int] = set()
-    if outside[0] > rec.outside_share or suspicion(float(result.limb_error[k, 0]), recent[0]) > rec.torso_jump:
+    torso_jump = suspicion(float(result.limb_error[k, 0]), recent[0])
+    if outside[0] - usual_outside[0] > rec.outside_share or torso_jump > rec.torso_jump:
         # the torso lost: every limb hangs from it, so the whole body is searched again
         result.attempts.append((k, limb_groups[0].name))
         before = None if previous is None else result.poses[previous]
@@ -176,13 +177,14 @@ def _recover(
         )
         if fix.recovered:
             result.recoveries.append((k, limb_groups[0].name))
-            history[0].clear()  # its error at the new pose is the new normal (a turned body is seen anew)
+            history.error[0].clear()  # its error at the new pose is the new normal (a turned body is seen anew)
+            history.outside[0].clear()
             result.poses[k] = fix.pose
             checks = group_checks(model, frame, fix.pose, limb_groups, options.solve.fit, rec.outside_px)
             result.limb_error[k], outside = checks.error, checks.outside
     bare = bare_silhouette(model, frame, result.poses[k], limb_groups, rec.bare_width, spacing)
     while True:
-        ratio, order = suspicions(result.limb_error[k], recent, outside, bare, rec)
+        ratio, order = suspicions(result.limb_error[k], recent, outside - usual_outside, bare, rec)
         suspect = np.flatnonzero(ratio > 1.0)
         suspect = suspect[~np.isin(suspect, list(tried))]
         if not len(suspect):
@@ -206,8 +208,29 @@ def _recover(
             checks = group_checks(model, frame, fix.pose, limb_groups, options.solve.fit, rec.outside_px)
             result.limb_error[k], outside = checks.error, checks.outside
             bare = bare_silhouette(model, frame, fix.pose, limb_groups, rec.bare_width, spacing)
-    for g in range(len(limb_groups)):
-        history[g].append(float(result.limb_error[k, g]))
+    history.add(result.limb_error[k], outside)
+
+
+@dataclass
+class LimbHistory:
+    """Per limb (L lists) its fit error and its share of points outside the silhouettes in each
+    frame tracked so far."""
+
+    error: list[list[float]]
+    outside: list[list[float]]
+
+    def recent(self, n: int) -> tuple[list[list[float]], np.ndarray]:
+        """Each limb's last n errors, and (L,) the median of its last n outside shares (0 without
+        any): a model whose limb is thicker than the subject's has some points outside in every
+        frame (the EM-built model's right arm 5-6% on the noisy kick), which is not a loss."""
+        usual = np.array([float(np.median(h[-n:])) if h else 0.0 for h in self.outside])
+        return [h[-n:] for h in self.error], usual
+
+    def add(self, error: np.ndarray, outside: np.ndarray) -> None:
+        """Append one frame's (L,) errors and (L,) outside shares."""
+        for g in range(len(self.error)):
+            self.error[g].append(float(error[g]))
+            self.outside[g].append(float(outside[g]))
 
 
 def suspicions(
@@ -217,13 +240,14 @@ def suspicions(
     root's group, 0, never), and (L,) the order to try the suspects in (the largest first).
 
     Suspect: the largest of its error over its recent median (``suspicion``) against
-    ``error_jump``, its share of points outside the silhouettes (``outside`` (L,)) against
-    ``outside_share``, and the bare silhouette in its reach (``bare``) as a share of its footprint
-    against ``bare_share``. The bare silhouette sees a limb lost onto the body with no jump (lost
-    in the first frames, or for good: its history is the bad one). An error jump counts only with
-    some evidence in the silhouettes (``confirm_share`` of bare silhouette or of points outside):
-    without, on calm clips, all of them were false alarms (CMU 131_01: 4 with the true surface, 16
-    with an EM-built model; the noisy kick 31 for 4 recoveries).
+    ``error_jump``; its share of points outside the silhouettes above its usual share
+    (``outside`` (L,), ``LimbHistory.recent``) against ``outside_share``; and the bare silhouette
+    in its reach (``bare``) as a share of its footprint against ``bare_share``. The bare
+    silhouette sees a limb lost onto the body with no jump (lost in the first frames, or for
+    good: its history is the bad one). An error jump counts only with some evidence in the
+    silhouettes (``confirm_share`` of bare silhouette or of points outside): without, on calm
+    clips, all of them were false alarms (CMU 131_01: 4 with the true surface, 16 with an
+    EM-built model, none recovering anything).
 
     The order: first the limbs with evidence of their own (a confirmed jump, points outside), the
     largest first; then those suspect by the bare silhouette alone, by the bare pixels nearest to
