@@ -11,7 +11,7 @@ from kinehull_plugins.studio.capture import StudioCapture, StudioSpec
 from kinehull_plugins.studio.render import render_frame
 from kinehull_plugins.tracker.accuracy import limb_offsets_m, pose_accuracy
 from kinehull_plugins.tracker.groups import limbs
-from kinehull_plugins.tracker.model import studio_model
+from kinehull_plugins.tracker.model import TrackModel, studio_model
 from kinehull_plugins.tracker.problem import FitOptions, PoseProblem
 from kinehull_plugins.tracker.recovery import (
     Bare,
@@ -31,22 +31,33 @@ from kinehull_plugins.tracker.solve import SolveOptions, fit_frame, group_checks
 from kinehull_plugins.tracker.track import TrackOptions, auto_start, suspicions, track
 
 
+def standing(n: int) -> tuple[StudioCapture, TrackModel, np.ndarray]:
+    """The studio subject at 160x120 (its true surface as the model, 200 points a part) and n poses
+    of it standing at rest, drifting 1 cm a frame along x."""
+    cap = StudioCapture(StudioSpec(motion="turntable:0", frames=1, width=160, height=120))
+    poses = np.repeat(cap.subject.rest_pose()[None], n, axis=0)
+    poses[:, 3] += 0.01 * np.arange(n)
+    return cap, studio_model(cap.subject, 200, light=cap.spec.light), poses
+
+
+def rendered(cap: StudioCapture, poses: np.ndarray) -> list[FrameImages]:
+    """The studio subject of ``cap`` rendered at each of poses (F, n_dof) by its cameras."""
+    out = []
+    for k, pose in enumerate(poses):
+        fr = render_frame(cap.subject, pose, cap.true_cameras, light=cap.spec.light)
+        out.append(FrameImages(tuple(cap.cameras), np.stack(fr.images), np.stack(fr.masks), f"{k:06d}"))
+    return out
+
+
 @pytest.fixture(scope="module")
 def kick():
     """Five frames at 160x120: the subject stands (drifting 1 cm a frame), then at frame 3 its right
     leg has kicked forward 70 degrees with the knee bent 50 (the foot moved about 60 cm in a frame)."""
-    cap = StudioCapture(StudioSpec(motion="turntable:0", frames=1, width=160, height=120))
-    subject = cap.subject
-    model = studio_model(subject, 200, light=cap.spec.light)
-    slices = subject.tree.dof_slices()
-    poses = np.repeat(subject.rest_pose()[None], 5, axis=0)
-    poses[:, 3] += 0.01 * np.arange(5)
+    cap, model, poses = standing(5)
+    slices = model.tree.dof_slices()
     poses[3:, slices["right_hip"]] = [np.radians(-70.0), 0.0, 0.0]  # about x: the thigh swings forward
     poses[3:, slices["right_knee"]] = np.radians(50.0)
-    frames = []
-    for k, pose in enumerate(poses):
-        fr = render_frame(subject, pose, cap.true_cameras, light=cap.spec.light)
-        frames.append(FrameImages(tuple(cap.cameras), np.stack(fr.images), np.stack(fr.masks), f"{k:06d}"))
+    frames = rendered(cap, poses)
     return model, frames, poses
 
 
@@ -194,18 +205,11 @@ def reaching_arm():
     """Three frames at 160x120: the right arm held forward (shoulder 80 degrees, elbow 10), and a
     start with its elbow folded 160 degrees: the forearm lies along the upper arm, inside the
     silhouettes (no point outside, no error history), the forearm's silhouette unexplained."""
-    cap = StudioCapture(StudioSpec(motion="turntable:0", frames=1, width=160, height=120))
-    subject = cap.subject
-    model = studio_model(subject, 200, light=cap.spec.light)
-    slices = subject.tree.dof_slices()
-    poses = np.repeat(subject.rest_pose()[None], 3, axis=0)
-    poses[:, 3] += 0.01 * np.arange(3)
+    cap, model, poses = standing(3)
+    slices = model.tree.dof_slices()
     poses[:, slices["right_shoulder"]] = [np.radians(-80.0), 0.0, 0.0]
     poses[:, slices["right_elbow"]] = np.radians(10.0)
-    frames = []
-    for k, pose in enumerate(poses):
-        fr = render_frame(subject, pose, cap.true_cameras, light=cap.spec.light)
-        frames.append(FrameImages(tuple(cap.cameras), np.stack(fr.images), np.stack(fr.masks), f"{k:06d}"))
+    frames = rendered(cap, poses)
     start = poses[0].copy()
     start[slices["right_elbow"]] = np.radians(160.0)
     return model, frames, poses, start
@@ -268,18 +272,11 @@ def test_a_lost_torso_is_re_acquired_by_the_heading_search():
     the limbs with it; without recovery the body stays turned the old way."""
     from scipy.spatial.transform import Rotation
 
-    cap = StudioCapture(StudioSpec(motion="turntable:0", frames=1, width=160, height=120))
-    subject = cap.subject
-    model = studio_model(subject, 200, light=cap.spec.light)
-    poses = np.repeat(subject.rest_pose()[None], 3, axis=0)
-    poses[:, 3] += 0.01 * np.arange(3)
+    cap, model, poses = standing(3)
     centre, turn = model.world(poses[2]).mean(axis=0), Rotation.from_rotvec([0.0, 0.0, np.radians(120.0)])
     poses[2:, :3] = (turn * Rotation.from_rotvec(poses[2:, :3])).as_rotvec()
     poses[2:, 3:6] = centre + turn.apply(poses[2:, 3:6] - centre)
-    frames = []
-    for k, pose in enumerate(poses):
-        fr = render_frame(subject, pose, cap.true_cameras, light=cap.spec.light)
-        frames.append(FrameImages(tuple(cap.cameras), np.stack(fr.images), np.stack(fr.masks), f"{k:06d}"))
+    frames = rendered(cap, poses)
     off_opts = TrackOptions(recovery=dataclasses.replace(TrackOptions().recovery, enabled=False))
     lost = track(model, frames, poses[0], off_opts)
     _, off = limb_offsets_m(model.tree, lost.poses, model.tree, poses, model.tips())
