@@ -4,6 +4,7 @@ wall time of the initializer node (anchor: dominant-motion) and how well each fi
     .venv/bin/python benchmarks/bench_clustering.py                  # the 8 joints, seed 0
     .venv/bin/python benchmarks/bench_clustering.py --quick          # the left elbow only
     .venv/bin/python benchmarks/bench_clustering.py --seeds 0 1 2 --joints left_elbow left_knee
+    .venv/bin/python benchmarks/bench_clustering.py --em --seeds 0 1 2   # the EM from each: the joint table
 
 8 cameras, 320x240, 20 frames, Lambertian light, the CSP stage's step 2 (``pipelines/joint.toml``'s
 capture). Both initializers run on the same capture (the source and CSP nodes are cached, not
@@ -17,13 +18,14 @@ from __future__ import annotations
 
 import argparse
 import tempfile
+import time
 from pathlib import Path
 
 import numpy as np
 
-from kinehull.pipeline import build_pipeline
+from kinehull.pipeline import apply_overrides, build_pipeline, read_pipeline_file
 from kinehull.registry import load_registry
-from kinehull.runner import RunError, run_pipeline
+from kinehull.runner import RunError, RunResult, run_pipeline
 from kinehull_plugins.evaluation.articulated import moved_parts
 from kinehull_plugins.evaluation.articulated_plugin import true_csp_parts
 from kinehull_plugins.studio.body import JOINT_NAMES
@@ -94,12 +96,111 @@ def rows(quick: bool, joints: list[str] | None = None, seeds: tuple[int, ...] = 
     return out
 
 
+JOINT_PIPELINE = Path(__file__).resolve().parents[1] / "pipelines" / "joint.toml"
+CAPTURE = ("source", "csp")
+INIT = (*CAPTURE, "init")
+
+
+class NodeClock:
+    """A runner ``log`` that keeps each node's CPU seconds, from its "running" line to its "done" line."""
+
+    def __init__(self) -> None:
+        self.cpu_s: dict[str, float] = {}
+        self._node: str | None = None
+        self._start = 0.0
+
+    def __call__(self, line: str) -> None:
+        if line.startswith("node '") and line.endswith(": running"):
+            self._node, self._start = line.split("'")[1], time.process_time()
+        elif self._node is not None and line.lstrip().startswith("done in"):
+            self.cpu_s[self._node] = time.process_time() - self._start
+            self._node = None
+
+
+def joint_run(
+    joint: str, plugin: str, seed: int, nodes: tuple[str, ...] | None, preloaded: dict
+) -> tuple[RunResult | None, NodeClock, str]:
+    """``pipelines/joint.toml`` (only ``nodes`` of it where given) on ``exercise:<joint>``: the
+    result (None where a node failed), the nodes' CPU times and the first line of the error."""
+    reg = load_registry()
+    raw = read_pipeline_file(JOINT_PIPELINE)
+    apply_overrides(
+        raw, [f"source.motion=exercise:{joint}", f"init.plugin={plugin}", f"pipeline.seed={seed}"], reg.parameter_names
+    )
+    if nodes is not None:
+        raw["nodes"] = {k: v for k, v in raw["nodes"].items() if k in nodes}
+    clock = NodeClock()
+    try:
+        result = run_pipeline(
+            build_pipeline(raw, reg), Path(tempfile.mkdtemp()) / "run", reg, preloaded=preloaded, log=clock
+        )
+    except RunError as exc:
+        return None, clock, str(exc).splitlines()[0]
+    return result, clock, ""
+
+
+def em_row(joint: str, plugin: str, seed: int, capture: dict, em: bool = True) -> dict:
+    """One initialiser run on the cached ``capture`` (source and csp outputs) and the EM from it (if ``em``)."""
+    init, clock, error = joint_run(joint, plugin, seed, INIT, capture)
+    row: dict = {"joint": joint, "init": plugin, "seed": seed, "init_cpu_s": clock.cpu_s.get("init", float("nan"))}
+    if init is None:
+        return {**row, "accepted": False, "error": error}
+    row.update({"accepted": True, **scores(joint, init)})
+    if not em:
+        return row
+    run, clock, error = joint_run(joint, plugin, seed, None, {**capture, "init": init.nodes["init"].outputs})
+    row["em_cpu_s"] = clock.cpu_s.get("em", float("nan"))
+    if run is None:
+        return {**row, "error": error}
+    m = run.output("evaluate", "metrics").scalars  # type: ignore[union-attr]
+    conv = run.output("em", "convergence").scalars  # type: ignore[union-attr]
+    row.update(
+        {
+            "centre_mm": float(m["joint_centre_error_mm"]),
+            "axis_deg": float(m.get("joint_axis_error_deg", float("nan"))),
+            "iterations": int(conv["iterations"]),
+            "converged": bool(conv["converged"]),
+        }
+    )
+    return row
+
+
+def em_rows(joints: list[str], seeds: tuple[int, ...], anchor_em: bool = True):
+    """Per joint: the dominant-motion row (seed 0; its EM if ``anchor_em``), then a motion-clustering
+    row per seed (``em_row``)."""
+    for joint in joints:
+        cap, _, error = joint_run(joint, "dominant-motion", 0, CAPTURE, {})
+        if cap is None:
+            raise RuntimeError(error)
+        capture = {k: cap.nodes[k].outputs for k in CAPTURE}
+        yield em_row(joint, "dominant-motion", 0, capture, anchor_em)
+        for seed in seeds:
+            yield em_row(joint, "motion-clustering", seed, capture)
+
+
+EM_COLUMNS = ("joint", "init", "seed", "recall", "precision", "accepted", "init_cpu_s", "centre_mm", "axis_deg")
+
+
+def em_line(row: dict) -> str:
+    """A markdown table row of ``em_row``'s dict."""
+    cells = [f"{row[k]:.2f}" if isinstance(row.get(k), float) else str(row.get(k, "")) for k in EM_COLUMNS]
+    its = f"{row['iterations']}{'' if row['converged'] else ' (not converged)'}" if "iterations" in row else ""
+    return "| " + " | ".join([*cells, its, f"{row.get('em_cpu_s', float('nan')):.1f}", row.get("error", "")]) + " |"
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--joints", nargs="+", choices=JOINT_NAMES)
     ap.add_argument("--seeds", nargs="+", type=int, default=[0])
+    ap.add_argument("--em", action="store_true", help="the EM from each initialiser (pipelines/joint.toml)")
+    ap.add_argument("--no-anchor-em", action="store_true", help="--em: the dominant-motion initialiser only, no EM")
     args = ap.parse_args()
+    if args.em:
+        print("| " + " | ".join([*EM_COLUMNS, "iterations", "em_cpu_s", "error"]) + " |", flush=True)
+        for r in em_rows(list(args.joints or JOINT_NAMES), tuple(args.seeds), not args.no_anchor_em):
+            print(em_line(r), flush=True)
+        return
     for row in rows(args.quick, args.joints, tuple(args.seeds)):
         print(" | ".join(f"{k}: {v:.2f}" if isinstance(v, float) else f"{k}: {v}" for k, v in row.items()), flush=True)
 

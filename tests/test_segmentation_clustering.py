@@ -265,3 +265,42 @@ def test_too_few_contour_pieces_is_refused(registry, tmp_path):
     raw = pipeline("exercise:left_shoulder", {"frames": 2, "width": 96, "height": 72}, {"min_group_csps": 5000})
     with pytest.raises(RunError, match="frame 0: 0 groups of 5000\\+ CSPs .* fewer than the 2 parts"):
         run_pipeline(build_pipeline(raw, registry), tmp_path / "run", registry, log=lambda s: None)
+
+
+def test_two_way_fits_hold_the_arm_where_the_one_way_fit_loses_it(registry, tmp_path):
+    """The right shoulder exercise (20 frames, 160x120): from frame 9 on, frame 0's arm CSPs fitted
+    one-way into frame t have a minimum far from the truth even from the true motion (the silhouettes
+    there do not hold them); the two-way fit, with frame t's arm CSPs carried back to frame 0, holds
+    the arm from its own predictions. Measured: one-way 23 and 48 cm off in frames 9 and 13; two-way
+    0-4 cm in frames 0-13."""
+    from kinehull_plugins.evaluation.articulated import moved_parts
+    from kinehull_plugins.evaluation.articulated_plugin import true_csp_parts
+    from kinehull_plugins.segmentation.clustering_stage import ClusterOptions, two_way_parts
+    from kinehull_plugins.segmentation.group_fit import CSPGroups, fit_groups
+    from kinehull_plugins.segmentation.inputs import frame_inputs
+    from kinehull_plugins.studio.truth import StudioTruth
+
+    raw = pipeline("exercise:right_shoulder", {"frames": 20, "width": 160, "height": 120})
+    del raw["nodes"]["cluster"]
+    r = run_pipeline(build_pipeline(raw, registry), tmp_path / "run", registry, log=lambda s: None)
+    points, gt = r.output("csp", "points"), r.output("source", "ground_truth")
+    csps, frames = frame_inputs(points, r.output("source", "sequence"))  # type: ignore[arg-type]
+    labels = [np.where(t >= 0, np.isin(t, moved_parts("right_shoulder")), -1) for t in true_csp_parts(gt, points)]
+    truth = StudioTruth.from_artifact(gt)  # type: ignore[arg-type]
+    true = np.stack([truth.relative_motions(0), truth.relative_motions(truth.tree.subtree("right_shoulder")[0])])
+    arm = csps[0].subset(np.flatnonzero(labels[0] == 1))
+    centre = arm.positions.mean(0)
+
+    def off(M: np.ndarray, t: int) -> float:  # metres the arm's centroid is from its true place
+        return float(np.linalg.norm(M[:3, :3] @ centre + M[:3, 3] - true[1, t, :3, :3] @ centre - true[1, t, :3, 3]))
+
+    options = ClusterOptions()
+    one = CSPGroups.of(arm, [np.arange(len(arm))])
+    lost = [off(fit_groups(one, frames[0], frames[t], true[1, t][None], options.align).motions[0], t) for t in (9, 13)]
+    assert min(lost) > 0.15, lost
+    F = 14  # the frames up to the worst one-way fit
+    poses = true[:, :F].copy()
+    poses[:, 9:] = np.eye(4)  # the track lost from frame 9 on: the fits start from their own predictions
+    fit = two_way_parts(csps[:F], frames[:F], poses, labels[:F], options)
+    held = [off(fit[1, t], t) for t in range(F)]
+    assert max(held) < 0.08 and np.median(held[9:]) < 0.05, held

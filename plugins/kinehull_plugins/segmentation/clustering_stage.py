@@ -14,6 +14,8 @@
 5. *Grow*: every CSP of every frame goes to the part whose motion explains it best over all frames
    (Eq. 7 on the median errors, as the dominant-motion initialiser scores them); then each part's
    motion is refitted to all frame-0 CSPs it won, and the CSPs labelled again (``grow`` rounds).
+6. *Two-way*: each part's motion into frame t refitted with both frames' CSPs that it won (Eq. 4,
+   ``align_pair``), frame by frame, and every CSP labelled again (``two_way`` rounds).
 """
 
 from __future__ import annotations
@@ -27,7 +29,7 @@ from pydantic import Field, model_validator
 
 from kinehull.artifacts import MultiViewSequence, RigidMotions, Segmentation, SurfacePoints
 from kinehull.stage import Context, Params, Port, Stage, StageError
-from kinehull_plugins.aligner.align import AlignOptions
+from kinehull_plugins.aligner.align import AlignOptions, align_pair
 from kinehull_plugins.aligner.csp_set import CSPSet
 from kinehull_plugins.aligner.error_model import ErrorOptions
 from kinehull_plugins.aligner.frames import FrameImages
@@ -54,7 +56,8 @@ class ClusterOptions:
     min_group_csps: smaller groups are not tracked. outlier_distance: radius (metres of track
     distance) of a cluster (``consensus_clusters``). distinct_ratio: see ``distinct``. part_points:
     CSPs (evenly spread) of a part's refit. starts: member tracks tried as a part's start in each
-    frame. grow: refit-and-relabel rounds. continuity: metres, how far from
+    frame. grow: refit-and-relabel rounds. two_way: rounds of two-way refits and relabelling
+    (``two_way_parts``). continuity: metres, how far from
     its constant-velocity prediction a fit may move its CSPs before its cost counts double
     (``fit_best``'s ``radius``). neighbours: nearest groups whose motions a group tries in each frame
     (``adopt_neighbours``). align: how each motion is fitted (``group_fit``): two
@@ -71,6 +74,7 @@ class ClusterOptions:
     part_points: int = 1000
     starts: int = 8
     grow: int = 1
+    two_way: int = 2
     continuity: float = 0.3
     neighbours: int = 3
     align: AlignOptions = AlignOptions(min_csps=0, levels=2, reweights=2, max_iters=20)
@@ -159,6 +163,40 @@ def fit_parts(
         tries = np.stack([given, guess]) if t >= 2 else given[None]
         poses[:, t] = fit_best(part_csps, frames[0], frames[t], tries, options, guess, r).motions
     return poses
+
+
+def two_way_parts(
+    csps: list[CSPSet], frames: list[FrameImages], poses: np.ndarray, labels: list[np.ndarray], options: ClusterOptions
+) -> np.ndarray:
+    """(P, F, 4, 4) each part's motion from frame 0 refitted two-way (Eq. 4, ``align_pair``): frame 0's
+    CSPs labelled the part into frame t's images and frame t's CSPs labelled the part back into frame
+    0's (``part_points`` of each, evenly spread), frame by frame, from two starts: its motion in
+    ``poses`` (P, F, 4, 4) and the refitted motion of frame t-1 moved on at its velocity, the fit of
+    least ``continuity_score`` (robust two-way cost) kept. ``labels``: per frame (N_t,), as
+    ``label_by_motions``.
+
+    Why: the one-way fit is wrong where the silhouettes of frame t do not hold the part's frame-0
+    CSPs (the right shoulder exercise, frames 9-11: the arm end over end 60 cm off, at 0.6-0.8x
+    the true motion's one-way cost, 2-4x its two-way cost). Frame t's own CSPs carried back to
+    frame 0, where the arm hangs free of the body, are held there. The labels of frame t come from
+    the one-way motions, so the rounds are repeated (``two_way``): each finds more of the part in
+    the frames where the last one lost it.
+    """
+    P, F = poses.shape[:2]
+    out = np.tile(np.eye(4), (P, F, 1, 1))
+    for p in range(P):  # a few parts
+        source = csps[0].subset(np.flatnonzero(labels[0] == p)).spread_subset(options.part_points)
+        one = CSPGroups.of(source, [np.arange(len(source))])
+        for t in range(1, F):  # frame by frame: frame t's prediction is from the refitted t-1, t-2
+            target = csps[t].subset(np.flatnonzero(labels[t] == p)).spread_subset(options.part_points)
+            guess, r = predicted(out[p][None], t), (options.continuity if t >= 2 else np.inf)
+            best = np.inf
+            for start in (poses[p, t], guess[0]):
+                M, info = align_pair(source, frames[0], target, frames[t], start, options.align)
+                score = continuity_score(one, np.array([info.cost]), M[None], guess, r)[0]
+                if score < best:
+                    best, out[p, t] = score, M
+    return out
 
 
 def reference_errors(csps: CSPSet, frames: list[FrameImages], poses: np.ndarray, options: ErrorOptions) -> np.ndarray:
@@ -290,8 +328,14 @@ def motion_clustering(
             break
         grown = part_groups(csps[0], rows, options.part_points)
         poses = fit_parts(grown, frames, poses[None], options.align, options.continuity)
-    is_distinct = distinct(grown, frames, poses, options)
     labels = label_by_motions(csps, frames, poses, rule, tau)
+    for _ in range(options.two_way):
+        if min((labels[0] == k).sum() for k in range(P)) < options.min_group_csps:
+            break
+        poses = two_way_parts(csps, frames, poses, labels, options)
+        labels = label_by_motions(csps, frames, poses, rule, tau)
+        grown = part_groups(csps[0], [np.flatnonzero(labels[0] == k) for k in range(P)], options.part_points)
+    is_distinct = distinct(grown, frames, poses, options)
     order = largest_first(labels, P)
     rank = np.empty(P, np.int16)
     rank[order] = np.arange(P)
@@ -320,6 +364,9 @@ class MotionClusteringParams(Params):
         description="a cluster is a part of its own where the others' motions explain its CSPs this much worse",
     )
     grow: int = Field(1, ge=0, description="rounds of refitting each part to the frame-0 CSPs it won")
+    two_way: int = Field(
+        2, ge=0, description="rounds of refitting each part two-way to the CSPs it won in both frames, then relabelling"
+    )
     continuity: float = Field(
         0.3, gt=0, description="metres: a fit this far from its predicted motion counts its cost twice"
     )
@@ -372,6 +419,7 @@ class MotionClustering(Stage):
             outlier_distance=p.outlier_distance,
             distinct_ratio=p.distinct_ratio,
             grow=p.grow,
+            two_way=p.two_way,
             continuity=p.continuity,
             neighbours=p.neighbours,
             align=replace(ClusterOptions.align, levels=p.levels),
