@@ -249,10 +249,10 @@ def test_an_error_jump_alone_is_not_a_suspect():
     nothing = Bare(np.zeros(3, int), np.zeros(3, int), np.ones(3, int))
     ratio, _ = suspicions(error, recent, np.zeros(3), nothing, rec)
     assert ratio.max() <= 1.0
-    seen = Bare(np.array([0, 20, 0]), np.array([0, 20, 0]), np.full(3, 1000))  # 2% of its footprint bare
+    seen = Bare(np.array([0, 25, 0]), np.array([0, 25, 0]), np.full(3, 1000))  # 2.5% of its footprint bare
     ratio, _ = suspicions(error, recent, np.zeros(3), seen, rec)
     assert ratio[1] == pytest.approx(2.0 / 1.25) and ratio[2] < 1.0
-    ratio, _ = suspicions(error, recent, np.array([0.0, 0.02, 0.0]), nothing, rec)  # or 2% of its points outside
+    ratio, _ = suspicions(error, recent, np.array([0.0, 0.025, 0.0]), nothing, rec)  # or 2.5% of its points outside
     assert ratio[1] == pytest.approx(2.0 / 1.25)
 
 

@@ -54,7 +54,14 @@ class RecoveryOptions:
     min_move, min_turn_deg: a chosen hypothesis is a recovery (kept and reported) when some joint
     or tip of the limb moved this far (metres) from the tracked fit, or some joint of the limb
     turned this far (degrees: a twist moves no joint) back towards the previous frame's limb.
-    enabled: False turns detection and recovery off."""
+    bare_width, bare_share: a limb is also suspect when the silhouette no model point explains
+    (``bare_silhouette``, on the level nearest ``bare_width`` px wide), within its reach, exceeds
+    this share of its own footprint; that level also scores the search's kept poses and the
+    choice (with up to ``fine_points`` points a part), the ``rescore`` best coarse ones.
+    confirm_share: an error jump counts only with more than this share of bare silhouette (of
+    the limb's footprint) or of points outside (above its usual share). torso_jump: the torso is
+    lost when its error exceeds this multiple of its recent median (or its points lie outside
+    as a limb's do). enabled: False turns detection and recovery off."""
 
     error_jump: float = 1.25
     history: int = 10
@@ -74,7 +81,7 @@ class RecoveryOptions:
     min_turn_deg: float = 30.0
     bare_width: int = 160
     bare_share: float = 0.03
-    confirm_share: float = 0.01
+    confirm_share: float = 0.02
     fine_points: int = 400
     rescore: int = 24
     torso_jump: float = 2.5
