@@ -23,7 +23,9 @@ from pathlib import Path
 
 import numpy as np
 
+from kinehull.artifacts import GroundTruth, Segmentation, SurfacePoints
 from kinehull.pipeline import apply_overrides, build_pipeline, read_pipeline_file
+from kinehull.recording.mcap_store import read_run
 from kinehull.registry import load_registry
 from kinehull.runner import RunError, RunResult, run_pipeline
 from kinehull_plugins.evaluation.articulated import moved_parts
@@ -50,10 +52,20 @@ def pipeline(joint: str, plugin: str, seed: int) -> dict:
 
 def scores(joint: str, result) -> dict[str, float]:
     """recall and precision of the moving part (label 1), and the share of N."""
-    truth = true_csp_parts(result.output("source", "ground_truth"), result.output("csp", "points"))
+    return label_scores(
+        joint,
+        result.output("source", "ground_truth"),
+        result.output("csp", "points"),
+        result.output("init", "segmentation"),
+    )
+
+
+def label_scores(joint: str, gt: GroundTruth, points: SurfacePoints, seg: Segmentation) -> dict[str, float]:
+    """``scores`` of a segmentation ``seg`` of ``points``, against the studio's truth ``gt``."""
+    truth = true_csp_parts(gt, points)
     moving = np.isin(np.concatenate(truth), moved_parts(joint))
     known = np.concatenate(truth) >= 0
-    lab = np.concatenate(result.output("init", "segmentation").labels)
+    lab = np.concatenate(seg.labels)
     other = lab == 1
     return {
         "recall": float((other & known & moving).sum() / max((known & moving).sum(), 1)),
@@ -119,9 +131,10 @@ class NodeClock:
 
 def joint_run(
     joint: str, plugin: str, seed: int, nodes: tuple[str, ...] | None, preloaded: dict
-) -> tuple[RunResult | None, NodeClock, str]:
+) -> tuple[RunResult | None, NodeClock, str, Path]:
     """``pipelines/joint.toml`` (only ``nodes`` of it where given) on ``exercise:<joint>``: the
-    result (None where a node failed), the nodes' CPU times and the first line of the error."""
+    result (None where a node failed), the nodes' CPU times, the first line of the error and the
+    run's folder (its ``run.mcap`` holds the outputs of the nodes that finished)."""
     reg = load_registry()
     raw = read_pipeline_file(JOINT_PIPELINE)
     apply_overrides(
@@ -130,30 +143,36 @@ def joint_run(
     if nodes is not None:
         raw["nodes"] = {k: v for k, v in raw["nodes"].items() if k in nodes}
     clock = NodeClock()
+    out = Path(tempfile.mkdtemp()) / "run"
     try:
-        result = run_pipeline(
-            build_pipeline(raw, reg), Path(tempfile.mkdtemp()) / "run", reg, preloaded=preloaded, log=clock
-        )
+        result = run_pipeline(build_pipeline(raw, reg), out, reg, preloaded=preloaded, log=clock)
     except RunError as exc:
-        return None, clock, str(exc).splitlines()[0]
-    return result, clock, ""
+        return None, clock, str(exc).splitlines()[0], out
+    return result, clock, "", out
 
 
 def em_row(joint: str, plugin: str, seed: int, capture: dict, em: bool = True) -> dict:
-    """One initialiser run on the cached ``capture`` (source and csp outputs) and the EM from it (if ``em``)."""
-    init, clock, error = joint_run(joint, plugin, seed, INIT, capture)
+    """One initialiser run on the cached ``capture`` (source and csp outputs) and the EM from it
+    (if ``em``), in one pipeline run; where the EM fails, the initialiser's labels are read back
+    from the run's recording."""
+    run, clock, error, out = joint_run(joint, plugin, seed, None if em else INIT, capture)
     row: dict = {"joint": joint, "init": plugin, "seed": seed, "init_cpu_s": clock.cpu_s.get("init", float("nan"))}
-    if init is None:
+    if "init" not in clock.cpu_s:
         return {**row, "accepted": False, "error": error}
-    row.update({"accepted": True, **scores(joint, init)})
+    gt, points = capture["source"]["ground_truth"], capture["csp"]["points"]
+    seg = (
+        run.output("init", "segmentation")
+        if run is not None
+        else read_run(out / "run.mcap").output("init", "segmentation")
+    )
+    row.update({"accepted": True, **label_scores(joint, gt, points, seg)})
     if not em:
         return row
-    run, clock, error = joint_run(joint, plugin, seed, None, {**capture, "init": init.nodes["init"].outputs})
     row["em_cpu_s"] = clock.cpu_s.get("em", float("nan"))
     if run is None:
         return {**row, "error": error}
-    m = run.output("evaluate", "metrics").scalars  # type: ignore[union-attr]
-    conv = run.output("em", "convergence").scalars  # type: ignore[union-attr]
+    m = run.output("evaluate", "metrics").scalars
+    conv = run.output("em", "convergence").scalars
     row.update(
         {
             "centre_mm": float(m["joint_centre_error_mm"]),
@@ -166,16 +185,19 @@ def em_row(joint: str, plugin: str, seed: int, capture: dict, em: bool = True) -
 
 
 def em_rows(joints: list[str], seeds: tuple[int, ...], anchor_em: bool = True):
-    """Per joint: the dominant-motion row (seed 0; its EM if ``anchor_em``), then a motion-clustering
-    row per seed (``em_row``)."""
+    """Per joint the dominant-motion row (seed 0; its EM if ``anchor_em``), then per seed a
+    motion-clustering row of every joint (``em_row``), so that an interrupted run has the first
+    seed of every joint."""
+    captures = {}
     for joint in joints:
-        cap, _, error = joint_run(joint, "dominant-motion", 0, CAPTURE, {})
+        cap, _, error, _ = joint_run(joint, "dominant-motion", 0, CAPTURE, {})
         if cap is None:
             raise RuntimeError(error)
-        capture = {k: cap.nodes[k].outputs for k in CAPTURE}
-        yield em_row(joint, "dominant-motion", 0, capture, anchor_em)
-        for seed in seeds:
-            yield em_row(joint, "motion-clustering", seed, capture)
+        captures[joint] = {k: cap.nodes[k].outputs for k in CAPTURE}
+        yield em_row(joint, "dominant-motion", 0, captures[joint], anchor_em)
+    for seed in seeds:
+        for joint in joints:
+            yield em_row(joint, "motion-clustering", seed, captures[joint])
 
 
 EM_COLUMNS = ("joint", "init", "seed", "recall", "precision", "accepted", "init_cpu_s", "centre_mm", "axis_deg")
