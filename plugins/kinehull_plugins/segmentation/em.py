@@ -39,8 +39,10 @@ class EmParams(Params):
         "them changed back to their labels of two iterations before (a 2-cycle), or when settle_iterations "
         "iterations in a row each changed at most this share (a drift; 0: neither)",
     )
+    # Off by default: on the noisy body model's right shoulder (the one exercise it stopped) 3 cut the
+    # loop at iteration 4 of 10 and the shoulder's centre went from 15.9 to 21.9 mm (docs/segmentation.md).
     settle_iterations: int = Field(
-        3,
+        0,
         ge=0,
         description="iterations in a row of at most cycle_share changes that stop the loop within tolerance "
         "(labels drifting a few at a time, neither settling nor cycling; 0: off)",
