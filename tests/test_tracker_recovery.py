@@ -17,6 +17,7 @@ from kinehull_plugins.tracker.recovery import (
     Bare,
     RecoveryOptions,
     bare_silhouette,
+    binned_masks,
     choose,
     fibonacci_sphere,
     limb_landmarks,
@@ -286,3 +287,13 @@ def test_a_lost_torso_is_re_acquired_by_the_heading_search():
     assert off.max() < 0.03, off.round(3)
     assert (2, "torso") in res.recoveries
     assert any("000002" in m and "torso" in m for m in res.messages)
+
+
+def test_binned_masks_are_the_blocks_at_least_half_inside():
+    rng = np.random.default_rng(0)
+    for factor, shape in ((2, (3, 24, 32)), (4, (2, 27, 41))):
+        masks = rng.random(shape) > 0.4
+        C, H, W = shape
+        h, w = H // factor, W // factor
+        blocks = masks[:, : h * factor, : w * factor].reshape(C, h, factor, w, factor)
+        np.testing.assert_array_equal(binned_masks(masks, factor), blocks.mean(axis=(2, 4)) >= 0.5)

@@ -107,8 +107,11 @@ def binned_masks(masks: np.ndarray, factor: int) -> np.ndarray:
     tables cost 16 ms a frame at 320x240 when the fit had not needed it)."""
     C, H, W = masks.shape
     h, w = H // factor, W // factor
-    blocks = masks[:, : h * factor, : w * factor].reshape(C, h, factor, w, factor)
-    return blocks.mean(axis=(2, 4)) >= 0.5
+    inside = np.zeros((C, h, w), np.uint16)
+    for dy in range(factor):  # strided sums: a mean over a (C, h, f, w, f) view took 10 ms a frame
+        for dx in range(factor):
+            inside += masks[:, dy : h * factor : factor, dx : w * factor : factor]
+    return 2 * inside >= factor * factor
 
 
 class Coverage:
