@@ -33,6 +33,7 @@ nav:
       - Aligner: aligner.md
       - Rigid temporal SFS: rigid_sfs.md
       - Segmentation: segmentation.md
+      - Motion clustering, measured: motion_clustering.md
       - Joints: joints.md
       - Body model: body_model.md
       - Tracking and mocap exports: tracking.md
