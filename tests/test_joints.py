@@ -331,7 +331,10 @@ def test_robust_stage_names_the_outlier_frames(exercises, tmp_path):
     M_B[[5, 9], :3, 3] += 0.1
     ctx = context(tmp_path)
     RobustSvdJoint(RobustJointParams(joint="left_shoulder")).run(ctx, motions=motions_of(M_A, M_B))
-    assert ctx.warnings == ["joint 'left_shoulder': 2 frame(s) left out as outliers: 5, 9"]
+    assert ctx.warnings == [
+        "joint 'left_shoulder': 2 frame(s) counted at half weight or less as outliers "
+        "(position, or swing off the hinge): 5, 9"
+    ]
 
 
 def test_stage_errors_name_the_joint_and_parts(exercises, tmp_path):

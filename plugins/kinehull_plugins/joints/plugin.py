@@ -183,5 +183,10 @@ class RobustSvdJoint(SvdJoint):
         )
         out = np.flatnonzero(fit.weights <= 0.5)
         if len(out):
-            ctx.warn(f"joint {p.joint!r}: {len(out)} frame(s) left out as outliers: {', '.join(map(str, out[:10]))}")
+            # Half weight, not zero: "left out" overstated it once swing weights joined, whose 2 degree
+            # floor down-weights a few frames of a clean exercise too.
+            ctx.warn(
+                f"joint {p.joint!r}: {len(out)} frame(s) counted at half weight or less as outliers "
+                f"(position, or swing off the hinge): {', '.join(map(str, out[:10]))}"
+            )
         return fit
