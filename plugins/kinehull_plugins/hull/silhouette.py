@@ -68,7 +68,7 @@ def inside_distance(mask: np.ndarray) -> np.ndarray:
     one pixel only. Exact: every pixel beyond that box is background, and for a pixel inside it the
     nearest background pixel clamped to the box is background too and no farther. A subject fills
     a few percent of a studio image, so this is most of a frame's second distance transform saved.
-    Deterministic as ``silhouette_distance`` is (its rounding), whatever the box."""
+    Deterministic as ``silhouette_distance`` is (an exact integer transform), whatever the box."""
     out = np.zeros(mask.shape, np.float32)
     rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
     if len(rows) == 0:

@@ -223,12 +223,12 @@ def robust_joint_fit(
     return _fit(M_A, M_B, w, rotvecs, rank_tol, at)
 
 
-def swing_deg(R_rel: np.ndarray, axis: np.ndarray) -> np.ndarray:
-    """(F,) how far (degrees) each relative rotation R_rel (F, 3, 3) is from a rotation about the
+def swing_deg(rel: Rotation, axis: np.ndarray) -> np.ndarray:
+    """(F,) how far (degrees) each of the F relative rotations ``rel`` is from a rotation about the
     unit ``axis`` (3,): the angle of its swing, what is left after its twist about the axis."""
-    q = Rotation.from_matrix(R_rel).as_quat()  # (x, y, z, w)
+    q = rel.as_quat()  # (x, y, z, w)
     twist = Rotation.from_rotvec((2 * np.arctan2(q[:, :3] @ axis, q[:, 3]))[:, None] * axis)
-    return np.degrees(np.linalg.norm((twist.inv() * Rotation.from_matrix(R_rel)).as_rotvec(), axis=1))
+    return np.degrees(np.linalg.norm((twist.inv() * rel).as_rotvec(), axis=1))
 
 
 def swing_weights(
@@ -246,12 +246,12 @@ def swing_weights(
     look like a ball. For a ball joint every frame swings off any one axis, so the scale, taken
     from the median swing, stays large and the weights near even (the studio's balls keep s3/s1
     within 0.03 of their unweighted value)."""
-    R_rel = np.swapaxes(M_A[:, :3, :3], 1, 2) @ M_B[:, :3, :3]
+    rel = Rotation.from_matrix(np.swapaxes(M_A[:, :3, :3], 1, 2) @ M_B[:, :3, :3])
     out = w
     for _ in range(iterations):
         sw = np.sqrt(out)[:, None, None]
         axis = np.linalg.svd((A * sw).reshape(-1, 3), full_matrices=False)[2][2]
-        swing = swing_deg(R_rel, axis)
+        swing = swing_deg(rel, axis)
         c = max(scale_deg, SWING_SPREAD * 1.4826 * float(np.median(swing)))
         new = w / (1.0 + (swing / c) ** 2)
         if np.allclose(new, out, atol=1e-6):

@@ -117,9 +117,9 @@ class FromExercises(Stage):
         unknown = [j for j in p.root_between if j not in JOINT_NAMES]
         if unknown:
             raise StageError(f"root_between names unknown joint(s) {', '.join(unknown)}")
-        light = recorded_light(acquisition[REFERENCE].ground_truth)
         # Each exercise is aligned to the reference by colour too: its captures lit otherwise bias that.
         lit = {c.name: recorded_light(c.ground_truth) for c in acquisition.captures}
+        light = lit[REFERENCE]
         other = [f"{name} ({lit[name] or UNKNOWN_LIGHT!r})" for name in lit if lit[name] != light]
         if other:
             ctx.warn(

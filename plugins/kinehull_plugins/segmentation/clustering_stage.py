@@ -45,7 +45,7 @@ from .clustering import (
     spread_seeds,
     trajectory_distances,
 )
-from .group_fit import CSPGroups, adopt_neighbours, continuity_score, fit_best, group_costs
+from .group_fit import CSPGroups, adopt_neighbours, continuity_score, fit_best, group_costs, repeated
 from .inputs import describe_capture, sequence_inputs
 from .point_error import motion_point_errors, sequence_point_errors
 
@@ -151,14 +151,10 @@ def fit_parts(
     poses = np.tile(np.eye(4), (part_csps.n, len(frames), 1, 1))
     for t in range(1, len(frames)):
         guess, r = predicted(poses, t), (radius if t >= 2 else np.inf)
-        score = np.stack(
-            [
-                continuity_score(
-                    part_csps, group_costs(part_csps, frames[0], frames[t], s[:, t], options), s[:, t], guess, r
-                )
-                for s in starts
-            ]
-        )
+        flat = starts[:, :, t].reshape(-1, 4, 4)
+        many = repeated(part_csps, len(starts))
+        cost = group_costs(many, frames[0], frames[t], flat, options)
+        score = continuity_score(many, cost, flat, guess, r).reshape(len(starts), part_csps.n)
         given = starts[np.argmin(score, axis=0), np.arange(part_csps.n), t]
         tries = np.stack([given, guess]) if t >= 2 else given[None]
         poses[:, t] = fit_best(part_csps, frames[0], frames[t], tries, options, guess, r).motions

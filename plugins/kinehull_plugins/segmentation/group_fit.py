@@ -319,9 +319,9 @@ def adopt_neighbours(
     19 cm), so a good track spreads to the groups beside it, as the clusters need.
     """
     S, k = neighbours.shape
-    own = continuity_score(groups, fit.cost, fit.motions, near, radius)
     if k == 0:
         return fit.motions
+    own = continuity_score(groups, fit.cost, fit.motions, near, radius)
     cand = fit.motions[neighbours.T]  # (k, S, 4, 4)
     many = repeated(groups, k)
     flat = cand.reshape(k * S, 4, 4)

@@ -210,7 +210,8 @@ class PoseProblem:
         return sq, C + 3 * np.bincount(point_of, minlength=N), r[N * C + 3 * V :] ** 2
 
     def rms(self, x: np.ndarray) -> float:
-        """RMS of the plain residuals at ``pose(x)`` (colour units), left-out rows counted as 0 (one
-        group's error as ``solve.group_errors`` gives it for all at once; its reference in the tests)."""
+        """RMS of the plain residuals at ``pose(x)`` (colour units), left-out rows counted as 0: one
+        group's error, the tests' reference for ``solve.group_checks``, which computes it for every
+        group in one pass."""
         r, _ = self.evaluate(x, False)
         return float(np.sqrt(r @ r / max(1, self.n_rows + len(self.lim_col))))
