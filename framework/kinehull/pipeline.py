@@ -28,7 +28,7 @@ from typing import Any
 
 from pydantic import BaseModel, ConfigDict, ValidationError
 
-from kinehull.registry import Registry, RegistryError
+from kinehull.registry import Registry, RegistryError, slot_tables
 from kinehull.stage import Params, Slot, Stage
 
 
@@ -304,10 +304,10 @@ def _with_slot_defaults(stage: type[Stage], params: dict[str, Any]) -> dict[str,
     ``--set model.segmentation.refiner.spatial_window=5`` keeps the default EM and the rest of
     its refiner's settings."""
     out = dict(params)
-    for name in stage.slots:
-        given, default = out.get(name), stage.Params.model_fields[name].default
-        if isinstance(default, Slot) and isinstance(given, dict):
-            out[name] = _refined({"plugin": default.plugin, **default.params}, given)
+    for name, (_, default) in slot_tables(stage).items():
+        given = out.get(name)
+        if default and isinstance(given, dict):
+            out[name] = _refined(default, given)
     return out
 
 

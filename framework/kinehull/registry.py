@@ -193,13 +193,7 @@ class Registry:
         found = self._stages.get((kind, name))
         if found is None:
             return None
-        stage = found[0]
-        out = {}
-        for field_name, slot_kind in stage.slots.items():
-            default = stage.Params.model_fields[field_name].default
-            table = {"plugin": default.plugin, **default.params} if isinstance(default, Slot) else {}
-            out[field_name] = (slot_kind, table)
-        return out
+        return slot_tables(found[0])
 
     def names(self, kind: str) -> list[str]:
         return sorted(n for k, n in self._stages if k == kind)
@@ -222,6 +216,16 @@ class Registry:
     def distributions(self) -> dict[str, str]:
         """Distributions and versions of the loaded plugins, for the run record."""
         return {p.dist: p.version for p in self.plugins.values() if p.dist}
+
+
+def slot_tables(stage: type[Stage]) -> dict[str, tuple[str, dict[str, Any]]]:
+    """Per slot of ``stage``: the slot's kind and its default table (``{"plugin": ..., <its
+    parameters>}``, empty when the slot has no default)."""
+    out = {}
+    for field_name, slot_kind in stage.slots.items():
+        default = stage.Params.model_fields[field_name].default
+        out[field_name] = (slot_kind, {"plugin": default.plugin, **default.params} if isinstance(default, Slot) else {})
+    return out
 
 
 def _accepts_none(annotation: Any) -> bool:
