@@ -15,13 +15,13 @@ from kinehull_plugins.tracker.model import TrackModel, studio_model
 from kinehull_plugins.tracker.problem import FitOptions, PoseProblem
 from kinehull_plugins.tracker.recovery import (
     Bare,
+    LimbReach,
     RecoveryOptions,
     bare_silhouette,
     binned_masks,
     choose,
     fibonacci_sphere,
     limb_landmarks,
-    point_spacing,
     pointing,
     recover_limb,
     suspicion,
@@ -225,10 +225,10 @@ def test_an_arm_folded_onto_itself_is_seen_by_the_bare_silhouette(reaching_arm):
     arm = [g.name for g in groups].index("right_shoulder")
     checks = group_checks(model, frames[0], start, groups, SolveOptions().fit, 2.0)
     assert checks.outside.max() < 0.02, checks.outside
-    spacing = point_spacing(model)
-    bare = bare_silhouette(model, frames[0], start, groups, 160, spacing)
+    reach = LimbReach.of(model, groups)
+    bare = bare_silhouette(model, frames[0], start, reach, 160)
     assert int(np.argmax(bare.nearest)) == arm and bare.reach[arm] > 0.1 * bare.footprint[arm], bare
-    assert bare_silhouette(model, frames[0], truth[0], groups, 160, spacing).reach.max() == 0  # the truth: none
+    assert bare_silhouette(model, frames[0], truth[0], reach, 160).reach.max() == 0  # the truth: none
 
     def offsets(recovery: RecoveryOptions) -> tuple[np.ndarray, list]:
         res = track(model, frames, start, TrackOptions(recovery=recovery))

@@ -89,6 +89,18 @@ class TrackModel:
             np.nan_to_num(tree.hinge_axes), np.array(first, np.intp),
         )  # fmt: skip
 
+    @cached_property
+    def segment_axes(self) -> np.ndarray:
+        """(J, 3) unit direction of each joint's child segment in the child's frame: towards the
+        child's own child joint, or for a leaf towards its points' centroid."""
+        tree = self.tree
+        out = np.empty((len(tree.joint_names), 3))
+        for j, child in enumerate(tree.children):
+            below = [k for k, p in enumerate(tree.parents) if p == child]
+            a = tree.offsets[below[0]] if below else self.points[child].mean(axis=0)
+            out[j] = a / max(float(np.linalg.norm(a)), 1e-12)
+        return out
+
     def world_capsules(self, T: np.ndarray) -> np.ndarray:
         """(P, 2, 3) capsule ends in the world, for part motions T (P, 4, 4)."""
         ends = self.capsules[0]

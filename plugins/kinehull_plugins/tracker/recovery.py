@@ -151,16 +151,40 @@ def splat(
     """X (N, 3) world points, label (N,) in [0, n_labels) -> (n_labels, C, h, w) bool: the pixels
     of images (w, h) = ``size`` the points of each label project to, ``rig``'s C cameras binned by
     ``factor`` (their pixel centre x at (x + 0.5) / factor - 0.5)."""
-    C = len(rig.R)
-    W, Hh = size
-    uv = np.round((rig.project(X).uv + 0.5) / factor - 0.5)  # (N*C, 2), (point, camera) order
-    ok = np.isfinite(uv).all(axis=1)
-    u, v = np.where(ok, uv[:, 0], -1).astype(np.intp), np.where(ok, uv[:, 1], -1).astype(np.intp)
-    ok &= (u >= 0) & (v >= 0) & (u < W) & (v < Hh)
-    lab, cam = np.repeat(label, C), np.tile(np.arange(C), len(X))
-    out = np.zeros((n_labels, C, Hh, W), dtype=bool)
-    out[lab[ok], cam[ok], v[ok], u[ok]] = True
-    return out
+    return Pixels.of(rig, size, X, factor).splat(label, n_labels)
+
+
+@dataclass(frozen=True)
+class Pixels:
+    """Where points project (``Pixels.of``): for each (point, camera) pair landing inside an image
+    (M,), its point, camera, row v and column u; shape (C, h, w) of the images; so that one
+    projection serves several labelings (``splat``)."""
+
+    point: np.ndarray
+    cam: np.ndarray
+    v: np.ndarray
+    u: np.ndarray
+    shape: tuple[int, int, int]
+
+    @classmethod
+    def of(cls, rig: CameraArrays, size: tuple[int, int], X: np.ndarray, factor: int = 1) -> Pixels:
+        """X (N, 3) world points projected by ``rig``'s C cameras into images (w, h) = ``size``,
+        binned by ``factor`` (see ``splat``)."""
+        C = len(rig.R)
+        W, Hh = size
+        uv = np.round((rig.project(X).uv + 0.5) / factor - 0.5)  # (N*C, 2), (point, camera) order
+        ok = np.isfinite(uv).all(axis=1)
+        u, v = np.where(ok, uv[:, 0], -1).astype(np.intp), np.where(ok, uv[:, 1], -1).astype(np.intp)
+        ok &= (u >= 0) & (v >= 0) & (u < W) & (v < Hh)
+        point, cam = np.repeat(np.arange(len(X)), C), np.tile(np.arange(C), len(X))
+        return cls(point[ok], cam[ok], v[ok], u[ok], (C, Hh, W))
+
+    def splat(self, label: np.ndarray, n_labels: int) -> np.ndarray:
+        """label (N,) in [0, n_labels) of each point -> (n_labels, C, h, w) bool, the pixels the
+        points of each label hit."""
+        out = np.zeros((n_labels, *self.shape), dtype=bool)
+        out[label[self.point], self.cam, self.v, self.u] = True
+        return out
 
 
 def grow(mask: np.ndarray) -> np.ndarray:
@@ -186,21 +210,34 @@ class Bare:
     footprint: np.ndarray
 
 
-def limb_reach(model: TrackModel, groups: Sequence[Group]) -> tuple[np.ndarray, np.ndarray]:
-    """Each group's root joint (G,) (the joint whose child is the group's first part; -1 for the
-    root's group) and its reach (G,) metres: at the reference pose, the distance from that joint's
-    centre to the group's farthest point (0 for the root's group)."""
-    tree = model.tree
-    ref = model.world(model.reference_pose)
-    centres = tree.joint_centres(model.reference_pose)
-    joints, reach = np.full(len(groups), -1), np.zeros(len(groups))
-    for g, group in enumerate(groups):
-        if 0 in group.parts:
-            continue
-        joints[g] = tree.children.index(int(group.parts[0]))
-        on = np.isin(model.part, group.parts)
-        reach[g] = np.linalg.norm(ref[on] - centres[joints[g]], axis=1).max()
-    return joints, reach
+@dataclass(frozen=True)
+class LimbReach:
+    """What ``bare_silhouette`` needs of the model alone (``LimbReach.of``, once a track), for G
+    groups covering every part once: group_of (P,) each part's group; joints (G,) each group's root
+    joint (the joint whose child is the group's first part; -1 for the root's group); reach (G,)
+    metres, at the reference pose the distance from that joint's centre to the group's farthest
+    point (0 for the root's group); spacing, the model's ``point_spacing`` (metres)."""
+
+    group_of: np.ndarray
+    joints: np.ndarray
+    reach: np.ndarray
+    spacing: float
+
+    @classmethod
+    def of(cls, model: TrackModel, groups: Sequence[Group]) -> LimbReach:
+        tree = model.tree
+        ref = model.world(model.reference_pose)
+        centres = tree.joint_centres(model.reference_pose)
+        group_of = np.empty(len(tree.part_names), dtype=np.intp)
+        joints, reach = np.full(len(groups), -1), np.zeros(len(groups))
+        for g, group in enumerate(groups):
+            group_of[group.parts] = g
+            if 0 in group.parts:
+                continue
+            joints[g] = tree.children.index(int(group.parts[0]))
+            on = np.isin(model.part, group.parts)
+            reach[g] = np.linalg.norm(ref[on] - centres[joints[g]], axis=1).max()
+        return cls(group_of, joints, reach, point_spacing(model))
 
 
 def point_spacing(model: TrackModel) -> float:
@@ -210,30 +247,25 @@ def point_spacing(model: TrackModel) -> float:
     return float(np.percentile(np.concatenate(near), 90)) if near else 0.0
 
 
-def bare_silhouette(
-    model: TrackModel, frame: FrameImages, pose: np.ndarray, groups: Sequence[Group], width: int, spacing: float
-) -> Bare:
+def bare_silhouette(model: TrackModel, frame: FrameImages, pose: np.ndarray, limbs: LimbReach, width: int) -> Bare:
     """The silhouette pixels no model point at ``pose`` (n_dof,) projects near, opened by 3x3 (the
     slivers an estimated model thinner than the subject leaves along the contours go), on the
-    pyramid level nearest ``width`` px wide, counted per group within its reach (``limb_reach``:
-    the disc its root joint's centre and reach project to, in each camera), where a limb lost onto
+    pyramid level nearest ``width`` px wide, counted per group of ``limbs`` within its reach (the
+    disc its root joint's centre and reach project to, in each camera), where a limb lost onto
     the body would have to be, and nearest to it. Near: within r pixels (a (2r+1)^2 square), r the
-    points' ``spacing`` (``point_spacing``, metres) at the subject's depth rounded up (at least 1),
+    points' spacing (``LimbReach.spacing``, metres) at the subject's depth rounded up (at least 1),
     so that the holes between sparse points count as covered (a 200-point-a-part model at 160x120
-    left 5% of an arm's footprint bare at r = 1). ``groups`` must cover every part once. About 3 ms
-    a frame (8 cameras, 160 px, 6000 points); the silhouettes binned from the frame's own
-    (``binned_masks``)."""
+    left 5% of an arm's footprint bare at r = 1). About 3 ms a frame (8 cameras, 160 px, 6000
+    points); the silhouettes binned from the frame's own (``binned_masks``)."""
     factor = 2 ** (coverage_levels(frame, width) - 1)
     masks, rig = binned_masks(frame.masks, factor), frame.rig
     size = masks.shape[2], masks.shape[1]
-    G = len(groups)
-    group_of = np.empty(len(model.tree.part_names), dtype=np.intp)
-    for g, group in enumerate(groups):
-        group_of[group.parts] = g
+    G = len(limbs.joints)
     X = model.world(pose)
     depth = np.median(np.linalg.norm(frame.centres - pose[3:6], axis=1))
-    r = max(1, int(np.ceil(spacing * float(np.median(rig.K2[:, 0, 0])) / factor / max(float(depth), 1e-9))))
-    near = splat(rig, size, X, np.zeros(len(X), np.intp), 1, factor)[0]
+    r = max(1, int(np.ceil(limbs.spacing * float(np.median(rig.K2[:, 0, 0])) / factor / max(float(depth), 1e-9))))
+    pixels = Pixels.of(rig, size, X, factor)
+    near = pixels.splat(np.zeros(len(X), np.intp), 1)[0]
     for _ in range(r):
         near = grow(near)
     bare = masks & ~near
@@ -242,31 +274,18 @@ def bare_silhouette(
     counts = np.zeros((2, G), dtype=np.int64)
     if not len(cam):  # the usual case: no more work
         return Bare(counts[0], counts[1], np.ones(G, dtype=np.int64))
-    hit = splat(rig, size, X, group_of[model.part], G, factor)  # (G, C, h, w)
-    joints, reach = limb_reach(model, groups)
-    limbs = np.flatnonzero(joints >= 0)
-    proj = rig.project(model.tree.joint_centres(pose)[joints[limbs]])
-    uv = ((proj.uv + 0.5) / factor - 0.5).reshape(len(limbs), -1, 2)  # (L, C, 2)
-    radius = rig.K2[:, 0, 0] / factor * reach[limbs, None] * proj.inv_z.reshape(len(limbs), -1)  # (L, C) px
+    hit = pixels.splat(limbs.group_of[model.part], G)  # (G, C, h, w)
+    on = np.flatnonzero(limbs.joints >= 0)
+    proj = rig.project(model.tree.joint_centres(pose)[limbs.joints[on]])
+    uv = ((proj.uv + 0.5) / factor - 0.5).reshape(len(on), -1, 2)  # (L, C, 2)
+    radius = rig.K2[:, 0, 0] / factor * limbs.reach[on, None] * proj.inv_z.reshape(len(on), -1)  # (L, C) px
     inside = np.hypot(uv[:, cam, 0] - u, uv[:, cam, 1] - v) <= radius[:, cam]  # (L, n bare)
-    away = np.stack([[cv2.distanceTransform((~m).astype(np.uint8), cv2.DIST_L2, 3) for m in hit[g]] for g in limbs])
+    away = np.stack([[cv2.distanceTransform((~m).astype(np.uint8), cv2.DIST_L2, 3) for m in hit[g]] for g in on])
     nearest = np.argmin(np.where(inside, away[:, cam, v, u], np.inf), axis=0)
-    counts[0, limbs] = inside.sum(axis=1)
-    counts[1, limbs] = np.bincount(nearest[inside.any(axis=0)], minlength=len(limbs))
+    counts[0, on] = inside.sum(axis=1)
+    counts[1, on] = np.bincount(nearest[inside.any(axis=0)], minlength=len(on))
     footprint = (grow(hit) & masks).sum(axis=(1, 2, 3))
     return Bare(counts[0], counts[1], footprint)
-
-
-def segment_axes(model: TrackModel) -> np.ndarray:
-    """(J, 3) unit direction of each joint's child segment in the child's frame: towards the
-    child's own child joint, or for a leaf towards its points' centroid."""
-    tree = model.tree
-    out = np.empty((len(tree.joint_names), 3))
-    for j, child in enumerate(tree.children):
-        below = [k for k, p in enumerate(tree.parents) if p == child]
-        a = tree.offsets[below[0]] if below else model.points[child].mean(axis=0)
-        out[j] = a / max(float(np.linalg.norm(a)), 1e-12)
-    return out
 
 
 def fibonacci_sphere(n: int) -> np.ndarray:
@@ -297,7 +316,7 @@ def limb_hypotheses(model: TrackModel, group: Group, pose: np.ndarray, options: 
     twists, each hinge at each of ``hinge_deg`` (all combinations)."""
     tree = model.tree
     slices = tree.joint_slices()
-    axes = segment_axes(model)
+    axes = model.segment_axes
     dirs = fibonacci_sphere(options.directions)
     twists = 2 * np.pi * np.arange(options.twists) / options.twists
     hinges = np.radians(options.hinge_deg)
@@ -321,7 +340,7 @@ def twisted(model: TrackModel, group: Group, pose: np.ndarray, twists_deg: Seque
     balls = [j for j in joints if not tree.is_hinge[j]]
     if not balls:
         return np.empty((0, len(pose)))
-    sl, axis = slices[balls[0]], segment_axes(model)[balls[0]]
+    sl, axis = slices[balls[0]], model.segment_axes[balls[0]]
     turns = Rotation.from_rotvec(np.radians(np.asarray(twists_deg, dtype=np.float64))[:, None] * axis)
     out = np.repeat(pose[None], len(twists_deg), axis=0)
     out[:, sl] = (Rotation.from_rotvec(pose[sl]) * turns).as_rotvec()
@@ -438,13 +457,53 @@ class LimbScorer:
         fine = distinct_best(self.mismatch(grid[coarse]), marks[coarse], o.refine, 2 * o.min_move)
         return [coarse[i] for i in fine]
 
-    def best(self, poses: np.ndarray, fit: FitOptions) -> tuple[int, np.ndarray, np.ndarray]:
-        """The index ``choose`` keeps of poses (K, n_dof), poses[0] the reference candidate, the
-        (K,) fit errors and the (K,) fine mismatches."""
-        err = group_errors_at(self.model, self.frame, poses, self.group, fit)
-        tol = self.options.coverage_tol * self.levels[1][1].total
-        o, mismatch = self.options, self.mismatch(poses)
-        return choose(mismatch, err, tol, o.error_slack, o.keep_margin), err, mismatch
+    def score(self, poses: np.ndarray, fit: FitOptions) -> tuple[np.ndarray, np.ndarray]:
+        """The (K,) fit errors and (K,) fine mismatches of poses (K, n_dof)."""
+        return group_errors_at(self.model, self.frame, poses, self.group, fit), self.mismatch(poses)
+
+    def pick(self, error: np.ndarray, mismatch: np.ndarray) -> int:
+        """The index ``choose`` keeps of candidates with these (K,) fit errors and fine
+        mismatches, candidate 0 the reference."""
+        o = self.options
+        return choose(mismatch, error, o.coverage_tol * self.levels[1][1].total, o.error_slack, o.keep_margin)
+
+    def best(self, poses: np.ndarray, fit: FitOptions) -> int:
+        """The index ``choose`` keeps of poses (K, n_dof), poses[0] the reference candidate."""
+        return self.pick(*self.score(poses, fit))
+
+
+class Candidates:
+    """The candidates of one recovery attempt, scored as they come (``add``: each pose once):
+    names (K), poses (K, n_dof), error and mismatch (K,) (``LimbScorer.score``), moved (K,) metres
+    the farthest landmark (``limb_landmarks``) of each lies from candidate 0's, the tracked fit."""
+
+    def __init__(self, scorer: LimbScorer, fit: FitOptions, tracked: np.ndarray):
+        self.scorer, self.fit = scorer, fit
+        self.names = ["tracked"]
+        self.poses = tracked[None]
+        self.error, self.mismatch = scorer.score(self.poses, fit)
+        self.marks = limb_landmarks(scorer.model, scorer.group, self.poses)
+        self.moved = np.zeros(1)
+
+    def add(self, named: Sequence[tuple[str, np.ndarray]]) -> None:
+        """Score the new candidates (name, pose (n_dof,)) and append them."""
+        if not named:
+            return
+        poses = np.stack([p for _, p in named])
+        error, mismatch = self.scorer.score(poses, self.fit)
+        marks = limb_landmarks(self.scorer.model, self.scorer.group, poses)
+        self.names += [s for s, _ in named]
+        self.poses = np.concatenate([self.poses, poses])
+        self.error, self.mismatch = np.concatenate([self.error, error]), np.concatenate([self.mismatch, mismatch])
+        self.moved = np.concatenate([self.moved, np.linalg.norm(marks - self.marks[0], axis=-1).max(axis=1)])
+
+    def pick(self) -> int:
+        """The candidate ``choose`` keeps (``LimbScorer.pick``)."""
+        return self.scorer.pick(self.error, self.mismatch)
+
+    def fix(self, i: int, recovered: bool) -> LimbFix:
+        """Candidate i as the attempt's outcome."""
+        return LimbFix(self.poses[i], float(self.error[i]), recovered, self.names[i])
 
 
 def recover_limb(
@@ -477,23 +536,24 @@ def recover_limb(
         lambda: [("twist" if i < half else "mirror", p) for i, p in enumerate(turned)],
         search,
     ]
-    candidates: list[tuple[str, np.ndarray]] = [("tracked", tracked)]
-    for stage in stages:
-        candidates += [(s, fit_frame(model, frame, p, [group], solve).pose) for s, p in stage()]
-        poses = np.stack([p for _, p in candidates])
-        marks = limb_landmarks(model, group, poses)
-        moved = np.linalg.norm(marks - marks[0], axis=-1).max(axis=1)  # (K,) metres from the tracked fit
-        i, err, mismatch = scorer.best(poses, solve.fit)
-        turn = turn_deg(model, group, poses[0], poses[i])
-        # a turn the silhouettes cannot see (a twist, a mirror) is kept only back towards the last frame:
-        # an estimated model's colours can drag a straight arm's twist away from its motion (the demo)
-        back = previous is None or turn_deg(model, group, poses[i], previous) < turn_deg(
-            model, group, poses[0], previous
+    # a turn the silhouettes cannot see (a twist, a mirror) is kept only back towards the last frame:
+    # an estimated model's colours can drag a straight arm's twist away from its motion (the demo)
+    tracked_from_previous = np.inf if previous is None else turn_deg(model, group, tracked, previous)
+
+    def turned_back(pose: np.ndarray) -> bool:
+        turn = turn_deg(model, group, tracked, pose)
+        return turn > options.min_turn_deg and (
+            previous is None or turn_deg(model, group, pose, previous) < tracked_from_previous
         )
-        recovered = i > 0 and (moved[i] > options.min_move or (turn > options.min_turn_deg and back))
-        if recovered and err[i] <= usual and mismatch[i] <= mismatch[0]:
+
+    pool = Candidates(scorer, solve.fit, tracked)
+    for stage in stages:
+        pool.add([(s, fit_frame(model, frame, p, [group], solve).pose) for s, p in stage()])
+        i = pool.pick()
+        recovered = i > 0 and (pool.moved[i] > options.min_move or turned_back(pool.poses[i]))
+        if recovered and pool.error[i] <= usual and pool.mismatch[i] <= pool.mismatch[0]:
             break
-    return LimbFix(poses[i], float(err[i]), bool(recovered), candidates[i][0])
+    return pool.fix(i, bool(recovered))
 
 
 def group_errors_at(

@@ -19,12 +19,12 @@ from .prediction import predict
 from .recovery import (
     DEFAULT_RECOVERY,
     Bare,
+    Candidates,
     LimbFix,
+    LimbReach,
     LimbScorer,
     RecoveryOptions,
     bare_silhouette,
-    limb_landmarks,
-    point_spacing,
     recover_limb,
     suspicion,
 )
@@ -98,7 +98,7 @@ def track(
     result = TrackResult(poses, tuple(g.name for g in limb_groups), errors, seconds, evals, np.zeros(F, bool))
     cuts = []
     fitted: list[int] = []
-    spacing = point_spacing(model)
+    reach = LimbReach.of(model, limb_groups)
     # One BLAS thread, as in the aligner: the products are small and a threaded BLAS spins between them.
     with threadpool_limits(limits=1, user_api="blas"):
         for k, frame in enumerate(frames):
@@ -121,7 +121,7 @@ def track(
             errors[k] = checks.error
             if options.recovery.enabled:
                 previous = fitted[-1] if fitted else None
-                _recover(model, frame, k, result, limb_groups, history, options, previous, checks.outside, spacing)
+                _recover(model, frame, k, result, limb_groups, history, options, previous, checks.outside, reach)
             fitted.append(k)
             seconds[k], evals[k] = time.perf_counter() - t0, fit.n_evals
             if progress is not None:
@@ -154,7 +154,7 @@ def _recover(
     options: TrackOptions,
     previous: int | None,
     outside: np.ndarray,
-    spacing: float,
+    reach: LimbReach,
 ) -> None:
     """Check frame k's limbs (not the root: its group is the whole body's anchor) and re-acquire
     the suspect ones in place, the most suspect first: a lost limb raises its neighbours' errors
@@ -182,7 +182,7 @@ def _recover(
             result.poses[k] = fix.pose
             checks = group_checks(model, frame, fix.pose, limb_groups, options.solve.fit, rec.outside_px)
             result.limb_error[k], outside = checks.error, checks.outside
-    bare = bare_silhouette(model, frame, result.poses[k], limb_groups, rec.bare_width, spacing)
+    bare = bare_silhouette(model, frame, result.poses[k], reach, rec.bare_width)
     while True:
         ratio, order = suspicions(result.limb_error[k], recent, outside - usual_outside, bare, rec)
         suspect = np.flatnonzero(ratio > 1.0)
@@ -207,7 +207,7 @@ def _recover(
             result.poses[k] = fix.pose
             checks = group_checks(model, frame, fix.pose, limb_groups, options.solve.fit, rec.outside_px)
             result.limb_error[k], outside = checks.error, checks.outside
-            bare = bare_silhouette(model, frame, fix.pose, limb_groups, rec.bare_width, spacing)
+            bare = bare_silhouette(model, frame, fix.pose, reach, rec.bare_width)
     history.add(result.limb_error[k], outside)
 
 
@@ -313,7 +313,7 @@ def auto_start(
                 start = best.copy()
                 start[hinges] = ref[hinges] + np.radians(deg)
                 tries.append(fit_frame(model, frame, start, [group], options).pose)
-            best = tries[LimbScorer(model, frame, best, group, recovery).best(np.stack(tries), options.fit)[0]]
+            best = tries[LimbScorer(model, frame, best, group, recovery).best(np.stack(tries), options.fit)]
     return best
 
 
@@ -356,10 +356,7 @@ def recover_torso(
     groups = limbs(model.tree)
     starts = [("previous", previous)] if previous is not None else []
     starts.append(("heading search", best_heading(model, frame, tracked, headings, solve)))
-    candidates = [("tracked", tracked)] + [(s, fit_frame(model, frame, p, groups, solve).pose) for s, p in starts]
-    poses = np.stack([p for _, p in candidates])
-    body = whole(model.tree)
-    i, err, _ = LimbScorer(model, frame, tracked, body, options).best(poses, solve.fit)
-    marks = limb_landmarks(model, body, poses)
-    moved = float(np.linalg.norm(marks[i] - marks[0], axis=-1).max())
-    return LimbFix(poses[i], float(err[i]), bool(i > 0 and moved > options.min_move), candidates[i][0])
+    pool = Candidates(LimbScorer(model, frame, tracked, whole(model.tree), options), solve.fit, tracked)
+    pool.add([(s, fit_frame(model, frame, p, groups, solve).pose) for s, p in starts])
+    i = pool.pick()
+    return pool.fix(i, bool(i > 0 and pool.moved[i] > options.min_move))
