@@ -233,8 +233,9 @@ def _error_terms(
             if derivative:
                 _project_derivative(R, K2, dist, c, x, y, inv, r2, rad, front, duv)
             rv[0] = sa * D
-            for a in range(3):
-                rg[0, a] = sa * (gu * duv[0, a] + gv * duv[1, a])
+            if derivative:
+                for a in range(3):
+                    rg[0, a] = sa * (gu * duv[0, a] + gv * duv[1, a])
             if s >= 0:
                 w = sel_weight[s] * np.exp(-((D / tau) ** 2))
                 fade = -2 * D / tau**2 * w if D > 0 else 0.0  # d w / d D: 0 inside, where D is flat
@@ -245,10 +246,11 @@ def _error_terms(
                     )  # fmt: skip
                     diff = col - sel_color[s, ch]
                     rv[1 + ch] = w * diff
-                    eu = w * cu + diff * fade * gu
-                    ev = w * cv + diff * fade * gv
-                    for a in range(3):
-                        rg[1 + ch, a] = eu * duv[0, a] + ev * duv[1, a]
+                    if derivative:
+                        eu = w * cu + diff * fade * gu
+                        ev = w * cv + diff * fade * gv
+                        for a in range(3):
+                            rg[1 + ch, a] = eu * duv[0, a] + ev * duv[1, a]
             if normal:
                 if live:
                     cost += _gather(rv, rg, 0, loss, f_scale, G6, h)
