@@ -7,6 +7,7 @@ from __future__ import annotations
 import dataclasses
 import json
 from pathlib import Path
+from typing import get_args
 
 import numpy as np
 import pytest
@@ -24,7 +25,7 @@ from kinehull_plugins.sources.studio import StudioParams, studio_outputs
 from kinehull_plugins.studio.acquisition import REFERENCE
 from kinehull_plugins.studio.body import JOINT_NAMES, ArticulatedHuman
 from kinehull_plugins.studio.capture import StudioCapture, write_dataset
-from kinehull_plugins.studio.texture import Light, light_name
+from kinehull_plugins.studio.texture import Light, StudioLight, light_name, setting_light
 from kinehull_plugins.studio.truth import recorded_light
 
 MOCAP = Path(__file__).resolve().parents[1] / "pipelines" / "mocap.toml"
@@ -82,6 +83,9 @@ def test_a_studio_capture_records_its_light() -> None:
     assert recorded_light(None) is None  # a real capture: no ground truth
     assert recorded_light(GroundTruth({"format": "other"}, {})) is None
     assert light_name(Light()) == "lambert" and light_name(None) == "none"
+    assert [light_name(setting_light(s)) for s in get_args(StudioLight)] == list(get_args(StudioLight))
+    with pytest.raises(ValueError, match="lambert, none"):
+        setting_light("dim")  # type: ignore[arg-type]
     dim = light_name(Light(ambient=0.2))
     assert dim.startswith("lambert(") and dim != light_name(Light())  # another light is not 'lambert'
 

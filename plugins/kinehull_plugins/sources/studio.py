@@ -13,7 +13,7 @@ from kinehull.stage import Context, Params, Port, Stage, StageError
 from kinehull_plugins.studio.body import BodyParams
 from kinehull_plugins.studio.capture import StudioCapture, StudioSpec
 from kinehull_plugins.studio.noise import NoiseParams
-from kinehull_plugins.studio.texture import Light
+from kinehull_plugins.studio.texture import StudioLight, setting_light
 
 #: Degrees per frame above which a turntable is more than the rigid aligner follows reliably from its
 #: constant-velocity start (docs/rigid_sfs.md: 60 aligned, 90 did not; this keeps a margin).
@@ -21,9 +21,6 @@ MAX_TURNTABLE_STEP_DEG = 45.0
 #: a BVH joint faster than this between two source frames (m/s) is no recorded motion: a body stays
 #: under ~10 (the CMU kick's foot), a leading reference pose jumps at ~80 (docs/tracker_recovery.md)
 MAX_SOURCE_SPEED_M_S = 30.0
-#: The ``light`` setting: Lambertian shading (the default ``Light``) or pure albedo, named as
-#: ``texture.light_name`` names them.
-StudioLight = Literal["lambert", "none"]
 
 
 def turntable_step_deg(motion: str, frames: int) -> float | None:
@@ -67,7 +64,7 @@ class StudioParams(Params):
             height=self.height,
             n_cameras=self.cameras,
             body=self.body,
-            light=Light() if self.light == "lambert" else None,
+            light=setting_light(self.light),
             noise=self.noise,
             seed=self.seed,
             fps=self.fps,

@@ -11,6 +11,7 @@ import shutil
 import sys
 import time
 from pathlib import Path
+from typing import get_args
 
 from pydantic import ValidationError
 
@@ -19,6 +20,7 @@ from kinehull.rundir import swap_in
 
 from .body import JOINT_NAMES
 from .noise import NoiseParams
+from .texture import StudioLight
 
 ACQUISITION_REFERENCE_MOTION = "turntable:2"
 
@@ -74,7 +76,7 @@ def _configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--body-height", type=float, default=1.75, help="subject height, metres")
     p.add_argument("--build", type=float, default=1.0, help="subject girth factor")
     p.add_argument("--distortion", type=float, default=None, help="radial k1 of every camera (default none)")
-    p.add_argument("--light", choices=("lambert", "none"), help="shading: Lambertian (default) or pure albedo")
+    p.add_argument("--light", choices=get_args(StudioLight), help="shading: Lambertian (default) or pure albedo")
     p.add_argument(
         "--background",
         choices=("default", "plate"),

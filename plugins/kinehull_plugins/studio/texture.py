@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import colorsys
 from dataclasses import dataclass
+from typing import Literal, get_args
 
 import numpy as np
 
@@ -36,6 +37,11 @@ class Light:
         return cls(**{**d, "direction": tuple(d["direction"])})
 
 
+#: The studio's ``light`` setting: Lambertian shading (the default ``Light``) or pure albedo, named as
+#: ``light_name`` names them (``setting_light``: the light a setting names).
+StudioLight = Literal["lambert", "none"]
+
+
 def light_name(light: Light | None) -> str:
     """The light as the studio's ``light`` setting names it: ``none`` (pure albedo), ``lambert``
     (the default ``Light()``); any other light ``lambert`` with its fields, so that two captures'
@@ -45,6 +51,14 @@ def light_name(light: Light | None) -> str:
     if light == Light():
         return "lambert"
     return f"lambert(direction={list(light.direction)}, ambient={light.ambient:g}, diffuse={light.diffuse:g})"
+
+
+def setting_light(setting: StudioLight) -> Light | None:
+    """The light a ``light`` setting names: ``light_name``'s inverse on the settings."""
+    for light in (Light(), None):
+        if light_name(light) == setting:
+            return light
+    raise ValueError(f"light {setting!r}: the studio's light settings are {', '.join(get_args(StudioLight))}")
 
 
 @dataclass(frozen=True, eq=False)
