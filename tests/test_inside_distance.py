@@ -2,10 +2,24 @@
 transform, ``hull.edt``) and ``inside_distance`` (the distance to the background on the
 silhouette's box only)."""
 
+import cv2
 import numpy as np
 import pytest
 
-from kinehull_plugins.hull.silhouette import inside_distance, silhouette_distance, silhouette_distance_reference
+from kinehull_plugins.hull.silhouette import inside_distance, silhouette_distance
+
+
+def silhouette_distance_reference(mask: np.ndarray) -> np.ndarray:
+    """``silhouette_distance`` by OpenCV's exact transform (its reference).
+
+    OpenCV's exact transform is not bit-reproducible: the same mask gives two results, call after
+    call, a few 1e-6 px apart (opencv-python 5.1), which is enough to move an LM run. The exact
+    distance is the root of an integer (dx² + dy²), so squaring and rounding recovers it (the
+    error would have to reach 0.25 / d px): the same table every call."""
+    d = cv2.distanceTransform((~mask).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+    np.multiply(d, d, out=d)
+    np.rint(d, out=d)
+    return np.sqrt(d, out=d)
 
 
 def random_masks(seed: int = 0) -> list[np.ndarray]:

@@ -5,8 +5,8 @@ column the distance to the nearest mask pixel in that column, then per row the l
 the parabolas ``(x - x')² + g(x')²``. In integers, so the squared distances are exact and the
 roots the same every call. Only the columns that hold a mask pixel enter a row's envelope (a
 subject fills a fifth of a studio image's columns or less), which with one thread is about twice
-as fast as OpenCV's exact transform (``silhouette.silhouette_distance_reference``; tested equal,
-bit for bit).
+as fast as OpenCV's exact transform (tested equal, bit for bit: ``silhouette_distance_reference``
+in tests/test_inside_distance.py).
 """
 
 from __future__ import annotations

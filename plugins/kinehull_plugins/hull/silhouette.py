@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import cv2
 import numpy as np
 
 from kinehull.geometry.camera import Camera
@@ -47,19 +46,6 @@ def silhouette_distance(mask: np.ndarray) -> np.ndarray:
     """(H, W) float32 distance in pixels from each pixel to the nearest silhouette pixel (0 inside;
     inf everywhere for an empty mask): ``edt.mask_distance``, exact and the same every call."""
     return mask_distance(np.ascontiguousarray(mask, dtype=bool))
-
-
-def silhouette_distance_reference(mask: np.ndarray) -> np.ndarray:
-    """``silhouette_distance`` by OpenCV's exact transform (its reference in the tests).
-
-    OpenCV's exact transform is not bit-reproducible: the same mask gives two results, call after
-    call, a few 1e-6 px apart (opencv-python 5.1), which is enough to move an LM run. The exact
-    distance is the root of an integer (dx² + dy²), so squaring and rounding recovers it (the
-    error would have to reach 0.25 / d px): the same table every call."""
-    d = cv2.distanceTransform((~mask).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
-    np.multiply(d, d, out=d)
-    np.rint(d, out=d)
-    return np.sqrt(d, out=d)
 
 
 def inside_distance(mask: np.ndarray) -> np.ndarray:
