@@ -156,11 +156,11 @@ def splat(
 
 @dataclass(frozen=True)
 class Pixels:
-    """Where points project (``Pixels.of``): for each (point, camera) pair landing inside an image
-    (M,), its point, camera, row v and column u; shape (C, h, w) of the images; so that one
-    projection serves several labelings (``splat``)."""
+    """Where points project (``Pixels.of``), so that one projection serves several labelings
+    (``splat``): keep (N*C,) which (point, camera) pairs land inside an image, in (point, camera)
+    order; cam, v, u (M,) their camera, row and column; shape (C, h, w) of the images."""
 
-    point: np.ndarray
+    keep: np.ndarray
     cam: np.ndarray
     v: np.ndarray
     u: np.ndarray
@@ -176,14 +176,13 @@ class Pixels:
         ok = np.isfinite(uv).all(axis=1)
         u, v = np.where(ok, uv[:, 0], -1).astype(np.intp), np.where(ok, uv[:, 1], -1).astype(np.intp)
         ok &= (u >= 0) & (v >= 0) & (u < W) & (v < Hh)
-        point, cam = np.repeat(np.arange(len(X)), C), np.tile(np.arange(C), len(X))
-        return cls(point[ok], cam[ok], v[ok], u[ok], (C, Hh, W))
+        return cls(ok, np.tile(np.arange(C), len(X))[ok], v[ok], u[ok], (C, Hh, W))
 
     def splat(self, label: np.ndarray, n_labels: int) -> np.ndarray:
         """label (N,) in [0, n_labels) of each point -> (n_labels, C, h, w) bool, the pixels the
         points of each label hit."""
         out = np.zeros((n_labels, *self.shape), dtype=bool)
-        out[label[self.point], self.cam, self.v, self.u] = True
+        out[np.repeat(label, self.shape[0])[self.keep], self.cam, self.v, self.u] = True
         return out
 
 
