@@ -89,6 +89,9 @@ def kinehull_register_stages(register):  # type: ignore[no-untyped-def]
     from kinehull_plugins.evaluation.mocap_views import MocapViews
 
     register(MocapViews)
+    from kinehull_plugins.joints.articulated_stage import ArticulatedLmJoint
+
+    register(ArticulatedLmJoint)
 
 
 @hookimpl

@@ -52,6 +52,19 @@ class RobustJointParams(JointParams):
     iterations: int = Field(20, ge=1, description="reweighting iterations at most")
 
 
+def check_parts(joint: str, parent: int, child: int, motions: RigidMotions) -> tuple[str, str]:
+    """The (parent, child) part names; StageError naming the joint unless they are two distinct parts."""
+    P = len(motions.part_names)
+    if P < 2:
+        raise StageError(f"joint {joint!r}: the motions hold {P} part(s); a joint needs two")
+    if max(parent, child) >= P or parent == child:
+        raise StageError(
+            f"joint {joint!r}: parent {parent} and child {child} must be two distinct parts of 0..{P - 1} "
+            f"({', '.join(motions.part_names)})"
+        )
+    return motions.part_names[parent], motions.part_names[child]
+
+
 class SvdJoint(Stage):
     """Articulation point (and hinge axis) of two parts: Eq. 9 over all frames by SVD least squares."""
 
@@ -82,15 +95,7 @@ class SvdJoint(Stage):
         segmentation: Segmentation | None = None,
     ) -> dict:
         p: JointParams = self.params  # type: ignore[assignment]
-        P = len(motions.part_names)
-        if P < 2:
-            raise StageError(f"joint {p.joint!r}: the motions hold {P} part(s); a joint needs two")
-        if max(p.parent, p.child) >= P or p.parent == p.child:
-            raise StageError(
-                f"joint {p.joint!r}: parent {p.parent} and child {p.child} must be two distinct parts of 0..{P - 1} "
-                f"({', '.join(motions.part_names)})"
-            )
-        names = motions.part_names[p.parent], motions.part_names[p.child]
+        names = check_parts(p.joint, p.parent, p.child, motions)
         anchor = None if p.anchor is None else np.array(p.anchor)
         try:
             fit = self.fit(motions.poses[p.parent], motions.poses[p.child], anchor, ctx)
