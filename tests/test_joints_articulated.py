@@ -178,8 +178,10 @@ def test_the_images_correct_a_hinge_the_free_motions_tilt(tmp_path):
     # motions it ends at the same place (6.1 mm, 1.30 deg): the image error's own optimum at 160x120.
     assert start_axis > 7.5 and start_line > 19
     assert axis < 2.0 and line < 9
+    # the centre: the start 20.9 mm off, refined 6.3 mm (the middle of the CSPs about the axis)
+    assert np.linalg.norm(out["joints"]["left_elbow"].centre - case["centre"]) * 1000 < 9
     j = out["joints"]["left_elbow"]
-    assert j.rank == 2 and j.anchor == "csp-centroids" and j.singular_values[2] < 1e-9 * j.singular_values[0]
+    assert j.rank == 2 and j.anchor == "csp-surface" and j.singular_values[2] < 1e-9 * j.singular_values[0]
     # The constrained child motions are the parent's turned about the refined hinge.
     refined = out["motions"]
     P, C = refined.poses

@@ -8,10 +8,10 @@ from scipy.spatial.transform import Rotation
 
 from kinehull.artifacts import SurfacePoints
 from kinehull.geometry.rigid import invert, to_matrix, to_reference
+from kinehull_plugins.joints.anchor import centre_on_axis
 from kinehull_plugins.model.assemble import (
     ExerciseResult,
     assemble,
-    centre_on_axis,
     flexion_sign,
     informative_frames,
     joint_depths,

@@ -14,7 +14,7 @@ from kinehull.artifacts.codec import Record
 #: A joint whose Eq. 8 mismatch (RMS over frames) exceeds this is reported by ``check()``.
 RESIDUAL_WARN_MM = 20.0
 #: How a hinge's point on its axis line was chosen; ``"none"`` for a ball joint (rank 3).
-ANCHORS = ("anchor", "csp-centroids", "min-norm", "none")
+ANCHORS = ("anchor", "csp-centroids", "min-norm", "none", "csp-surface")  # csp-surface: joints/articulated-lm
 AXIS_DRAW_M = 0.12  # half length of a drawn hinge axis
 
 

@@ -11,12 +11,13 @@ from scipy.spatial.transform import Rotation
 from threadpoolctl import threadpool_limits
 
 from kinehull.artifacts import Joint, Joints, MultiViewSequence, RigidMotions, Segmentation, SurfacePoints
+from kinehull.geometry.rigid import to_reference
 from kinehull.stage import Context, Params, Port, Slot, Stage, StageError
 from kinehull_plugins.aligner.csp_set import MIN_CSPS, CSPSet
 from kinehull_plugins.aligner.error_model import DEFAULT_ALPHA, DEFAULT_TAU, ErrorOptions
 from kinehull_plugins.aligner.frame_store import frame_images
 from kinehull_plugins.aligner.lm import LMSettings
-from kinehull_plugins.joints.anchor import labelled_points
+from kinehull_plugins.joints.anchor import centre_on_axis, labelled_points
 from kinehull_plugins.joints.articulated import (
     Articulation,
     FrameData,
@@ -49,6 +50,14 @@ class ArticulatedParams(Params):
     reweights: int = Field(3, ge=1, description="solves per level, each holding its start's colour weights")
     max_iters: int = Field(30, ge=1, description="Levenberg-Marquardt iterations per solve")
     min_points: int = Field(MIN_CSPS, ge=3, description="fewer child CSPs in the reference frame is an error")
+    # The builder's rule (model/plugin.py): the child-centroid rule lands 1-2 cm along the axis off
+    # (docs/joints.md: noisy right elbow 21.4 against 2.8 mm).
+    hinge_radius_m: float = Field(
+        0.03,
+        ge=0,
+        description="a hinge's centre: middle of every frame's CSPs this near its axis (0: the child CSPs' "
+        "centroid, the start's rule)",
+    )
     warn_shift_mm: float = Field(
         20.0, gt=0, description="warn when the refined joint is this far from the start's (its line, for a hinge)"
     )
@@ -164,7 +173,8 @@ class ArticulatedLmJoint(Stage):
         names: tuple[str, str],
     ) -> Joint:
         """The refined joint; a hinge's centre nearest the child CSPs' centroid, every frame's brought back
-        by the constrained motions (the start's anchor rule, ``joints/plugin.py``)."""
+        by the constrained motions (the start's anchor rule, ``joints/plugin.py``), then with
+        ``hinge_radius_m`` the middle of the surface about the axis (``anchor.centre_on_axis``)."""
         p: ArticulatedParams = self.params  # type: ignore[assignment]
         art = refined.articulation
         centre, anchor = art.centre, "none"
@@ -172,6 +182,12 @@ class ArticulatedLmJoint(Stage):
             X = labelled_points([f["positions"] for f in points.frames], segmentation.labels, poses, p.child)
             centre = centre + float((X.mean(axis=0) - centre) @ art.axis) * art.axis
             anchor = "csp-centroids"
+            if p.hinge_radius_m > 0:
+                # Every frame's CSPs brought back by the parent's motion: the child's are then turned
+                # about the hinge, which keeps each one's place along the axis and distance from it.
+                around = to_reference([f["positions"] for f in points.frames], poses[p.parent])
+                on_axis = centre_on_axis(centre, art.axis, around, p.hinge_radius_m)
+                centre, anchor = on_axis, ("csp-surface" if not np.array_equal(on_axis, centre) else anchor)
         # The free motions' Eq. 8 mismatch at the refined joint: how far they are from it.
         A, b = eq9_system(motions.poses[p.parent], motions.poses[p.child])
         residual = float(np.sqrt(np.mean(frame_residuals_mm(A, b, centre) ** 2)))

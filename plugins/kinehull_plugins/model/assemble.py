@@ -113,26 +113,6 @@ def flexion_sign(
     return -1.0 if np.median(angles) < 0 else 1.0
 
 
-def centre_on_axis(
-    centre: np.ndarray, axis: np.ndarray, points: np.ndarray, radius: float, span: float = 0.1, min_points: int = 8
-) -> np.ndarray:
-    """(3,) the point of a hinge's axis line (``centre`` (3,), unit ``axis`` (3,)) midway between
-    where the line leaves the limb: the surface ``points`` (N, 3) within ``radius`` of the line and
-    ``span`` of ``centre`` are the two patches it pierces, and the middle of their extent along the
-    axis (5th to 95th percentile) is the joint. ``centre`` unchanged with fewer than ``min_points``.
-
-    The joint fit fixes a hinge only up to its line; the child-centroid anchor lands about a
-    centimetre off along it at the studio's elbows, this within about one millimetre."""
-    d = points - centre
-    along = d @ axis
-    perp = np.linalg.norm(d - along[:, None] * axis, axis=1)
-    near = (perp <= radius) & (np.abs(along) <= span)
-    if near.sum() < min_points:
-        return centre
-    lo, hi = np.percentile(along[near], [5, 95])
-    return centre + axis * (lo + hi) / 2
-
-
 def joint_depths(tree: KinematicTree) -> np.ndarray:
     """(J,) int: joints between the root and each joint's child part (1 for the root's joints)."""
     depth = np.zeros(len(tree.part_names), dtype=np.int64)

@@ -28,10 +28,10 @@ from kinehull.artifacts.acquisition import Capture
 from kinehull.artifacts.body_model import UNKNOWN_LIGHT
 from kinehull.geometry.rigid import apply, invert, to_reference
 from kinehull.stage import Context, Params, Port, Slot, Stage, StageError
+from kinehull_plugins.joints.anchor import centre_on_axis
 from kinehull_plugins.model.assemble import (
     ExerciseResult,
     assemble,
-    centre_on_axis,
     flexion_sign,
     informative_frames,
     pose_subtree,
@@ -204,10 +204,15 @@ class FromExercises(Stage):
                     points, sequence, first = exercise_subset(points, sequence, first, np.flatnonzero(keep))
                 em = ctx.run_stage(em_stage, points=points, sequence=sequence, segmentation=first)
             solver = ctx.make_stage("joints", _with(p.joints, parent=STILL, child=MOVING, joint=name))
-            fit = ctx.run_stage(solver, motions=em["motions"], points=points)["joints"]
+            given = {"motions": em["motions"], "points": points}
+            if "sequence" in solver.inputs:  # a joint refined against the images: them and EM's labels
+                given |= {"segmentation": em["segmentation"], "sequence": sequence}
+            solved = ctx.run_stage(solver, **given)
         except StageError as exc:
             raise StageError(f"exercise {name!r}: {exc}") from None
-        motions, seg = em["motions"], em["segmentation"]
+        fit, seg = solved["joints"], em["segmentation"]
+        # A solver that re-aligned the moving part about its joint gives its motions: those pose the subtree.
+        motions = solved.get("motions") or em["motions"]
         k0 = motions.reference_frame  # type: ignore[union-attr]
         labels = seg.labels[k0]  # type: ignore[union-attr]
         frame = points.frames[k0]
