@@ -332,7 +332,7 @@ def test_robust_stage_names_the_outlier_frames(exercises, tmp_path):
     ctx = context(tmp_path)
     RobustSvdJoint(RobustJointParams(joint="left_shoulder")).run(ctx, motions=motions_of(M_A, M_B))
     assert ctx.warnings == [
-        "joint 'left_shoulder': 2 frame(s) counted at half weight or less as outliers "
+        "joint 'left_shoulder': 2 frame(s) counted at a tenth of the weight or less as outliers "
         "(position, or swing off the hinge): 5, 9"
     ]
 

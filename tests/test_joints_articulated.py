@@ -24,6 +24,7 @@ from kinehull_plugins.evaluation.articulated import joint_error
 from kinehull_plugins.evaluation.plugin import studio_truth
 from kinehull_plugins.joints.articulated import Articulation, FrameTerm, _twists_at, twist_angles
 from kinehull_plugins.joints.articulated_stage import ArticulatedLmJoint, ArticulatedParams
+from kinehull_plugins.segmentation.inputs import frames_subset
 from kinehull_plugins.studio.body import HINGE_NAMES, JOINT_NAMES
 
 # --- derivatives ----------------------------------------------------------------------------------
@@ -207,22 +208,30 @@ def test_a_ball_joint_stays_a_ball_near_its_centre(tmp_path):
     assert not [w for w in ctx.warnings if "refinement" in w]
 
 
-def test_bad_inputs_are_errors_naming_the_joint(tmp_path):
+def test_bad_inputs_are_errors_naming_the_joint_and_a_hidden_child_keeps_the_start(tmp_path):
     case = studio_case("exercise:left_elbow")
     stage = ArticulatedLmJoint(ArticulatedParams(joint="left_elbow"))
     seg = case["segmentation"]
-    no_child = Segmentation.for_points(
-        case["points"], [np.where(lab == 1, 0, lab) for lab in seg.labels], seg.part_names
-    )
-    with pytest.raises(StageError, match="'left_elbow'.*rotate at most|'left_elbow'.*usable CSPs"):
-        stage.run(context(tmp_path), case["motions"], case["points"], no_child, case["sequence"])
     only_child_gone = Segmentation.for_points(
         case["points"],
         [np.where(lab == 1, 0, lab) if t == 0 else lab for t, lab in enumerate(seg.labels)],
         seg.part_names,
     )
-    with pytest.raises(StageError, match="joint 'left_elbow': the reference frame '000000' has 0 usable CSPs"):
-        stage.run(context(tmp_path), case["motions"], case["points"], only_child_gone, case["sequence"])
+    ctx = context(tmp_path)
+    kept = stage.run(ctx, case["motions"], case["points"], only_child_gone, case["sequence"])
+    assert ctx.warnings == [
+        "joint 'left_elbow': the reference frame '000000' has 0 usable CSPs of the child part 'other', "
+        "fewer than 6: the start's joint is kept, not refined"
+    ]
+    assert kept["joints"]["left_elbow"] is kept["start"]["left_elbow"] and kept["motions"] is case["motions"]
+    with pytest.raises(StageError, match="joint 'left_elbow': 10 frames of points and 9 of images for 10"):
+        stage.run(
+            context(tmp_path),
+            case["motions"],
+            case["points"],
+            seg,
+            frames_subset(case["points"], case["sequence"], np.arange(9))[1],
+        )
     with pytest.raises(StageError, match="joint 'left_elbow': parent 0 and child 2"):
         ArticulatedLmJoint(ArticulatedParams(joint="left_elbow", child=2)).run(
             context(tmp_path), case["motions"], case["points"], seg, case["sequence"]

@@ -49,7 +49,9 @@ class ArticulatedParams(Params):
     max_points: int = Field(1500, ge=0, description="child CSPs per frame at the finest level (0: all)")
     reweights: int = Field(3, ge=1, description="solves per level, each holding its start's colour weights")
     max_iters: int = Field(30, ge=1, description="Levenberg-Marquardt iterations per solve")
-    min_points: int = Field(MIN_CSPS, ge=3, description="fewer child CSPs in the reference frame is an error")
+    min_points: int = Field(
+        MIN_CSPS, ge=3, description="fewer child CSPs in the reference frame: the start's joint is kept (a warning)"
+    )
     # The builder's rule (model/plugin.py): the child-centroid rule lands 1-2 cm along the axis off
     # (docs/joints.md: noisy right elbow 21.4 against 2.8 mm).
     hinge_radius_m: float = Field(
@@ -107,10 +109,12 @@ class ArticulatedLmJoint(Stage):
         others = [t for t in range(F) if t != ref]
         csps = [self._child_csps(points, segmentation, t) for t in range(F)]
         if len(csps[ref]) < p.min_points:
-            raise StageError(
+            # A refinement, not the estimate: a body model's limb hidden in its reference frame keeps the start.
+            ctx.warn(
                 f"joint {p.joint!r}: the reference frame {motions.frame_names[ref]!r} has {len(csps[ref])} usable CSPs "
-                f"of the child part {names[1]!r}; the refinement needs at least {p.min_points}"
+                f"of the child part {names[1]!r}, fewer than {p.min_points}: the start's joint is kept, not refined"
             )
+            return {"joints": Joints((start,)), "motions": motions, "start": Joints((start,))}
         P, C = motions.poses[p.parent], motions.poses[p.child]
         rel = np.swapaxes(P[others, :3, :3], 1, 2) @ C[others, :3, :3]  # the child's turn against the parent
         if start.axis is None:

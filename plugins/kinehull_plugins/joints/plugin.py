@@ -21,6 +21,12 @@ from kinehull_plugins.joints.solve import (
     robust_joint_fit,
 )
 
+#: A frame is reported as an outlier at this weight or less: its Cauchy mismatch (position or swing)
+#: three scales or more off. Half weight (one scale) named 5-6 of 20 frames of every noise-free elbow
+#: and knee (the swing scale's 2 degree floor; their lowest weights 0.21-0.35, docs/joints.md),
+#: while the frames truly off on the noisy elbows weigh 0.00-0.02.
+OUTLIER_WEIGHT = 0.1
+
 
 class JointParams(Params):
     parent: int = Field(0, ge=0, description="part index (row of the motions) of the parent part")
@@ -186,12 +192,10 @@ class RobustSvdJoint(SvdJoint):
             iterations=p.iterations,
             seed=int(ctx.rng().integers(2**31)),
         )
-        out = np.flatnonzero(fit.weights <= 0.5)
+        out = np.flatnonzero(fit.weights <= OUTLIER_WEIGHT)
         if len(out):
-            # Half weight, not zero: "left out" overstated it once swing weights joined, whose 2 degree
-            # floor down-weights a few frames of a clean exercise too.
             ctx.warn(
-                f"joint {p.joint!r}: {len(out)} frame(s) counted at half weight or less as outliers "
+                f"joint {p.joint!r}: {len(out)} frame(s) counted at a tenth of the weight or less as outliers "
                 f"(position, or swing off the hinge): {', '.join(map(str, out[:10]))}"
             )
         return fit
