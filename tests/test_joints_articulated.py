@@ -7,6 +7,7 @@ the joint."""
 
 from __future__ import annotations
 
+import json
 from functools import lru_cache
 from pathlib import Path
 
@@ -236,3 +237,30 @@ def test_bad_inputs_are_errors_naming_the_joint_and_a_hidden_child_keeps_the_sta
         ArticulatedLmJoint(ArticulatedParams(joint="left_elbow", child=2)).run(
             context(tmp_path), case["motions"], case["points"], seg, case["sequence"]
         )
+
+
+# --- in the body model builder ----------------------------------------------------------------------
+
+TINY = ["--frames", "4", "--cameras", "4", "--width", "96", "--height", "72"]
+
+
+def test_the_body_model_builder_runs_the_refinement_with_each_exercises_images(tmp_path):
+    """The builder's joints slot set to articulated-lm (with the studio-truth segmentation): it gets
+    each exercise's labels and images, so its joints move off the exact ones of the true motions,
+    whose Eq. 8 mismatch at the refined joint (``residual_mm``) then is no longer 0. (At 96x72 with
+    4 cameras the images fix a joint worse than the true motions do: plumbing only.)"""
+    from kinehull.cli import main
+
+    folder = tmp_path / "acq"
+    assert main(["studio", "render", "--acquisition", str(folder), *TINY]) == 0
+    out = tmp_path / "run"
+    settings = ["model.segmentation.plugin=studio-truth", "model.joints.plugin=articulated-lm"]
+    argv = ["run", "body_model", "--data", str(folder), "--out", str(out)]
+    assert main([*argv, *(x for s in settings for x in ("--set", s))]) == 0
+    joints = json.loads((out / "artifacts" / "joints.json").read_text())
+    assert set(joints) == set(JOINT_NAMES)
+    assert all((joints[j]["axis"] is None) == (j not in HINGE_NAMES) for j in JOINT_NAMES)
+    # measured: 7 of the 8 refined (5.8-57 mm of mismatch); the left elbow's limb is hidden in its
+    # reference frame (4 CSPs), so it keeps the start (1e-13 mm)
+    refined = [j for j in JOINT_NAMES if joints[j]["residual_mm"] > 0.1]
+    assert len(refined) >= 5, joints
