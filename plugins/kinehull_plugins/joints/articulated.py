@@ -165,7 +165,7 @@ class FrameTerm:
     ):
         self.P, self.loss, self.f_scale = P, loss, f_scale
         self.X = reference.positions
-        self.W = current.positions @ P[:3, :3] + (-P[:3, :3].T @ P[:3, 3])  # P⁻¹ X_t
+        self.W = (current.positions - P[:3, 3]) @ P[:3, :3]  # P⁻¹ X_t
         C0 = P @ K0
         self.forward = FrameError(
             f_t, reference.colors, pair_weights(reference, f_ref, f_t, C0, options.tau, visibility), options
@@ -179,11 +179,14 @@ class FrameTerm:
         """Residuals of Eq. 4 counting the rows left out as 0 (``FrameError.n_rows``)."""
         return self.forward.n_rows + self.backward.n_rows
 
+    def _moved(self, K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(N_ref, 3) ``K X_ref`` (the parent's reference coordinates) and (N_t, 3) ``K⁻¹ P⁻¹ X_t``."""
+        return self.X @ K[:3, :3].T + K[:3, 3], (self.W - K[:3, 3]) @ K[:3, :3]
+
     def normal(self, K: np.ndarray) -> FrameNormal:
         """The robust cost and its normal equations at ``K`` (4, 4)."""
-        RP, RK, tK = self.P[:3, :3], K[:3, :3], K[:3, 3]
-        Q = self.X @ RK.T + tK  # K X_ref, the parent's reference coordinates
-        Z = (self.W - tK) @ RK  # K⁻¹ P⁻¹ X_t
+        RP, RK = self.P[:3, :3], K[:3, :3]
+        Q, Z = self._moved(K)
         fwd = self.forward.residuals(Q @ RP.T + self.P[:3, 3])
         bwd = self.backward.residuals(Z)
         assert fwd.grad is not None and bwd.grad is not None
@@ -201,8 +204,7 @@ class FrameTerm:
 
     def cost(self, K: np.ndarray) -> float:
         """The robust cost alone at ``K`` (4, 4)."""
-        Q = self.X @ K[:3, :3].T + K[:3, 3]
-        Z = (self.W - K[:3, 3]) @ K[:3, :3]
+        Q, Z = self._moved(K)
         r = np.concatenate(
             [self.forward.residuals(Q @ self.P[:3, :3].T + self.P[:3, 3], False).r, self.backward.residuals(Z, False).r]
         )
