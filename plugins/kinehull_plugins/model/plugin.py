@@ -212,7 +212,7 @@ class FromExercises(Stage):
             raise StageError(f"exercise {name!r}: {exc}") from None
         fit, seg = solved["joints"], em["segmentation"]
         # A solver that re-aligned the moving part about its joint gives its motions: those pose the subtree.
-        motions = solved.get("motions") or em["motions"]
+        motions = solved["motions"] if solved.get("motions") is not None else em["motions"]
         k0 = motions.reference_frame  # type: ignore[union-attr]
         labels = seg.labels[k0]  # type: ignore[union-attr]
         frame = points.frames[k0]
