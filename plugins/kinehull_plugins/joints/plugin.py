@@ -21,6 +21,12 @@ from kinehull_plugins.joints.solve import (
     robust_joint_fit,
 )
 
+#: A frame is reported as an outlier at this weight or less: its Cauchy mismatch (position or swing)
+#: three scales or more off. Half weight (one scale) named 5-6 of 20 frames of every noise-free elbow
+#: and knee (the swing scale's 2 degree floor; their lowest weights 0.21-0.35, docs/joints.md),
+#: while the frames truly off on the noisy elbows weigh 0.00-0.02.
+OUTLIER_WEIGHT = 0.1
+
 
 class JointParams(Params):
     parent: int = Field(0, ge=0, description="part index (row of the motions) of the parent part")
@@ -50,6 +56,19 @@ class RobustJointParams(JointParams):
     )
     trials: int = Field(200, ge=1, description="random frame triples for the least-median seed")
     iterations: int = Field(20, ge=1, description="reweighting iterations at most")
+
+
+def check_parts(joint: str, parent: int, child: int, motions: RigidMotions) -> tuple[str, str]:
+    """The (parent, child) part names; StageError naming the joint unless they are two distinct parts."""
+    P = len(motions.part_names)
+    if P < 2:
+        raise StageError(f"joint {joint!r}: the motions hold {P} part(s); a joint needs two")
+    if max(parent, child) >= P or parent == child:
+        raise StageError(
+            f"joint {joint!r}: parent {parent} and child {child} must be two distinct parts of 0..{P - 1} "
+            f"({', '.join(motions.part_names)})"
+        )
+    return motions.part_names[parent], motions.part_names[child]
 
 
 class SvdJoint(Stage):
@@ -82,15 +101,7 @@ class SvdJoint(Stage):
         segmentation: Segmentation | None = None,
     ) -> dict:
         p: JointParams = self.params  # type: ignore[assignment]
-        P = len(motions.part_names)
-        if P < 2:
-            raise StageError(f"joint {p.joint!r}: the motions hold {P} part(s); a joint needs two")
-        if max(p.parent, p.child) >= P or p.parent == p.child:
-            raise StageError(
-                f"joint {p.joint!r}: parent {p.parent} and child {p.child} must be two distinct parts of 0..{P - 1} "
-                f"({', '.join(motions.part_names)})"
-            )
-        names = motions.part_names[p.parent], motions.part_names[p.child]
+        names = check_parts(p.joint, p.parent, p.child, motions)
         anchor = None if p.anchor is None else np.array(p.anchor)
         try:
             fit = self.fit(motions.poses[p.parent], motions.poses[p.child], anchor, ctx)
@@ -181,12 +192,10 @@ class RobustSvdJoint(SvdJoint):
             iterations=p.iterations,
             seed=int(ctx.rng().integers(2**31)),
         )
-        out = np.flatnonzero(fit.weights <= 0.5)
+        out = np.flatnonzero(fit.weights <= OUTLIER_WEIGHT)
         if len(out):
-            # Half weight, not zero: "left out" overstated it once swing weights joined, whose 2 degree
-            # floor down-weights a few frames of a clean exercise too.
             ctx.warn(
-                f"joint {p.joint!r}: {len(out)} frame(s) counted at half weight or less as outliers "
+                f"joint {p.joint!r}: {len(out)} frame(s) counted at a tenth of the weight or less as outliers "
                 f"(position, or swing off the hinge): {', '.join(map(str, out[:10]))}"
             )
         return fit
