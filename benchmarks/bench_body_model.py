@@ -34,7 +34,8 @@ def run_model(frames: int, size: str, variant: str, extra: list[str] | None = No
     w, h = size.split("x")
     overrides = [f"source.frames={frames}", f"source.width={w}", f"source.height={h}", *(extra or [])]
     if variant != "em":
-        overrides.append(f"model.segmentation.plugin={variant}")
+        # the true motions are not refined against the images (pipelines/body_model.toml)
+        overrides += [f"model.segmentation.plugin={variant}", "model.joints.plugin=robust-svd"]
     registry = load_registry()
     pipeline, _ = load_pipeline(PIPELINE, registry, overrides)
     with tempfile.TemporaryDirectory() as tmp:

@@ -147,7 +147,9 @@ SMALL: dict[str, dict[str, int]] = {
 #: demo are 100 frames of 1088x1920).
 DATA_SMALL: dict[str, dict[str, int]] = {"silhouettes": {"source.stop": 3}}
 #: Per shipped pipeline: choices made for a short run only when the command does not make them.
-SMALL_CHOICES: dict[str, dict[str, str]] = {"body_model": {"model.segmentation.plugin": "studio-truth"}}
+SMALL_CHOICES: dict[str, dict[str, str]] = {
+    "body_model": {"model.segmentation.plugin": "studio-truth", "model.joints.plugin": "robust-svd"}
+}
 #: ``studio render`` caps (an exercise clip feeds the joint pipeline: the joint's sizes).
 RENDER_CAPS = {"--frames": 8, "--width": 80, "--height": 60}
 EXERCISE_CAPS = {"--frames": 10, "--width": 160, "--height": 120}

@@ -98,7 +98,7 @@ def test_body_model_pipeline_on_an_acquisition_folder(folder: Path, tmp_path: Pa
     """End to end with --data, EM replaced by the studio's truth (EM is measured in docs/body_model.md):
     the plumbing, the files, and joints that are roughly right even at 96x72 with 4 cameras."""
     out = tmp_path / "run"
-    settings = ["model.segmentation.plugin=studio-truth"]
+    settings = ["model.segmentation.plugin=studio-truth", "model.joints.plugin=robust-svd"]
     argv = ["run", "body_model", "--data", str(folder), "--out", str(out)]
     assert main([*argv, *(x for s in settings for x in ("--set", s))]) == 0
     model = read_model(out / "artifacts")

@@ -168,10 +168,15 @@ def test_a_slots_variant_change_follows_the_nodes_rule(registry):
         "node 'model' slot 'segmentation': variant changed from 'em' to 'studio-truth', which does not take the "
         "parameter(s) refiner (the slot's default): dropped (set them again with --set)"
     ]
-    # robust-svd -> svd: the builder's rank_tol for EM's motions is kept (svd's own default is 0.05)
-    p, warnings = load_pipeline(path, registry, ["model.joints.plugin=svd"])
+    # the file's articulated-lm -> the builder's default robust-svd: the slot default's rank_tol for
+    # EM's motions comes back (robust-svd's own default is 0.05)
+    p, warnings = load_pipeline(path, registry, ["model.joints.plugin=robust-svd"])
     joints = p.nodes["model"].params.joints
-    assert (joints.plugin, joints.params["rank_tol"], warnings) == ("svd", 0.15, [])
+    assert (joints.plugin, joints.params["rank_tol"], warnings) == ("robust-svd", 0.15, [])
+    # robust-svd -> svd in the refinement's start slot (nested): that rank_tol is kept
+    p, warnings = load_pipeline(path, registry, ["model.joints.start.plugin=svd"])
+    start = p.nodes["model"].params.joints.params["start"]
+    assert (start["plugin"], start["rank_tol"], warnings) == ("svd", 0.15, [])
     # naming the variant it already has changes nothing, nested too
     p, warnings = load_pipeline(path, registry, ["model.segmentation.refiner.plugin=scr-tcr"])
     refiner = p.nodes["model"].params.segmentation.params["refiner"]

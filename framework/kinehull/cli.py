@@ -35,6 +35,8 @@ DEMO_BODY_MODEL_SETTINGS = (
     "source.width=160",
     "source.height=120",
     "model.segmentation.plugin=studio-truth",
+    # the true motions: refining them against 160x120 images would only add the image error's bias
+    "model.joints.plugin=robust-svd",
 )
 #: The demo's third job: that model tracked through a new studio clip (no data from outside the checkout),
 #: lit as body_model.toml lights the acquisition: the model's colours are what that light made (a
