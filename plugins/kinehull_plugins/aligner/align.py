@@ -41,6 +41,10 @@ class AlignOptions:
     fraction (``lm.LMSettings``).
     visibility: ``"transfer"`` or ``"source"``, see ``visibility.transfer_visibility``.
     min_csps: fewer usable CSPs in a frame raise ValueError naming it.
+    keep_share: with an ``init`` given, it is returned unless the fit lowers the cost (at the
+    finest level, each motion with its own colour weights) by at least this share of the cost
+    at ``init``; 0: the fit always. A motion along a valley of nearly equal cost (a limb turned
+    about its own length) then stays where it was instead of wandering.
     """
 
     alpha: float = DEFAULT_ALPHA
@@ -58,6 +62,7 @@ class AlignOptions:
     f_tol: float = 1e-4
     visibility: str = "transfer"
     min_csps: int = MIN_CSPS
+    keep_share: float = 0.0
 
     def __post_init__(self) -> None:
         for name, allowed in (
@@ -134,6 +139,16 @@ def _objective(prob: TwoWayProblem, options: AlignOptions):
     return fun
 
 
+def cost_at(
+    c1, frame1: FrameImages, c2, frame2: FrameImages, M: np.ndarray, options: AlignOptions
+) -> tuple[float, int]:
+    """The robust cost of Eq. 4 at motion M (4, 4), the colour weights held at M, of usable
+    ``CSPSet`` c1, c2 in one pyramid level's images; and its residual count."""
+    prob = TwoWayProblem(c1, frame1, c2, frame2, M, options.error_options, options.visibility)
+    r, _ = robustify(prob.evaluate(np.zeros(6), False).r, None, options.loss, options.f_scale)
+    return float(r @ r), prob.n_rows
+
+
 def align_pair(
     csps1,
     frame1: FrameImages,
@@ -191,7 +206,11 @@ def _align_pair(
                 break
     info.cost = res.cost
     info.n_residuals = prob.n_rows
-    info.rms = float(np.sqrt(res.cost / max(1, prob.n_rows)))
+    if options.keep_share > 0 and init is not None:
+        start, rows = cost_at(c1, pyr1[0], c2, pyr2[0], np.asarray(init, dtype=np.float64), options)
+        if cost_at(c1, pyr1[0], c2, pyr2[0], M, options)[0] > (1 - options.keep_share) * start:
+            M, info.cost, info.n_residuals = np.asarray(init, dtype=np.float64).copy(), start, rows
+    info.rms = float(np.sqrt(info.cost / max(1, info.n_residuals)))
     info.success = res.converged
     info.seconds = time.perf_counter() - t_start
     return M, info

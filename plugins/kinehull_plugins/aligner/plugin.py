@@ -34,6 +34,13 @@ class TemporalSfsParams(Params):
     jacobian: Literal["analytic", "numeric"] = Field("analytic", description="Jacobian of the residuals")
     max_points: int = Field(1500, ge=0, description="random subset of CSPs per frame (0: all)")
     min_points: int = Field(MIN_CSPS, ge=3, description="fewer usable CSPs in a frame is an error")
+    keep_share: float = Field(
+        0.0,
+        ge=0,
+        lt=1,
+        description="with initial motions given, a frame keeps its initial pose unless the alignment lowers "
+        "the cost by at least this share (0: off)",
+    )
     min_agreement: float = Field(
         0.95, ge=0, le=1, description="warn when fewer reference CSPs than this land in a frame's silhouettes"
     )
@@ -95,6 +102,7 @@ class TemporalSfsLm(Stage):
                     coarse_points=p.coarse_points,
                     max_iters=p.max_iters,
                     min_csps=p.min_points,
+                    keep_share=p.keep_share,
                 ),
                 init=None if motions is None else motions.poses[0],
             )

@@ -26,6 +26,7 @@ strategy aligns each frame once, to the reference, starting from its initial pos
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+from dataclasses import replace
 
 import numpy as np
 
@@ -76,6 +77,8 @@ def align_sequence(
         poses = np.array(init, dtype=np.float64)
         poses[reference] = np.eye(4)
         strategy = "refine"
+    else:
+        options = replace(options, keep_share=0.0)  # only a given pose is kept: not a chain's guess
     total = len(order) * (2 if strategy == "chain+refine" else 1)
     done = 0
 

@@ -14,7 +14,7 @@ from kinehull.stage import Context, Params, Port, Slot, Stage, StageError
 from kinehull_plugins.aligner.frame_store import shared_frames
 
 from .inputs import describe_capture, frames_subset
-from .neighbour_poses import neighbour_poses, pose_gaps
+from .neighbour_poses import between, neighbour_poses, pose_gaps
 from .refiner import changes
 
 #: A frame is also re-aligned when its neighbours put the part's centroid this far (m) from its pose.
@@ -58,6 +58,14 @@ class EmParams(Params):
         description="re-align a part's frames whose pose is this far from their neighbours' prediction, "
         "from that prediction, keeping the better fit (0: off)",
     )
+    keep_share: float = Field(
+        0.0,
+        ge=0,
+        lt=1,
+        description="from iteration keep_from on, a frame keeps its last pose unless re-aligning (or repairing) "
+        "it lowers the aligner's cost by this share (the aligner's keep_share; 0: off)",
+    )
+    keep_from: int = Field(4, ge=1, description="the first iteration that keep_share holds poses in")
 
 
 def part_masks(seg: Segmentation, part: int) -> list[np.ndarray]:
@@ -70,18 +78,35 @@ def thin_frames(seg: Segmentation, min_points: int) -> list[int]:
     return [int(t) for t in np.flatnonzero((seg.counts()[:, :-1] < min_points).any(axis=1))]
 
 
-def check_part_counts(seg: Segmentation, min_points: int, iteration: int) -> None:
-    """Raise StageError naming the first part and frames with fewer than ``min_points`` CSPs."""
-    per_part = seg.counts()[:, :-1].T  # (P, F), "neither" left out
-    for name, counts in zip(seg.part_names, per_part):
-        few = np.flatnonzero(counts < min_points)
-        if len(few):
-            where = ", ".join(f"{seg.frame_names[t]} ({counts[t]})" for t in few[:5])
-            more = f" and {len(few) - 5} more" if len(few) > 5 else ""
+def thin_parts(
+    ctx: Context, seg: Segmentation, min_points: int, reference: int, iteration: int, min_frames: int
+) -> np.ndarray:
+    """(P, F) bool: the frames in which each part has fewer than ``min_points`` CSPs, aligned
+    without them (``align_part``), with a warning naming them. StageError naming the part and its
+    frames when that leaves it no ``reference`` frame or fewer than ``min_frames`` frames."""
+    counts = seg.counts()[:, :-1].T  # (P, F), "neither" left out
+    thin = counts < min_points
+    for name, few, n in zip(seg.part_names, thin, counts):
+        if not few.any():
+            continue
+        at = np.flatnonzero(few)
+        where = ", ".join(f"{seg.frame_names[t]} ({n[t]})" for t in at[:5])
+        more = f" and {len(at) - 5} more" if len(at) > 5 else ""
+        if few[reference] or len(few) - len(at) < min_frames:
             raise StageError(
                 f"iteration {iteration}: part {name!r} has fewer than {min_points} CSPs in frame(s) {where}{more}: "
                 "too few to align (a part that vanished, or a wrong initial segmentation)"
             )
+        ctx.warn(
+            f"iteration {iteration}: part {name!r} has fewer than {min_points} CSPs in frame(s) {where}{more}: "
+            "aligned without them, its pose there predicted from the nearest frames"
+        )
+    return thin
+
+
+def reference_of(aligner: Stage) -> int:
+    """The reference frame ``aligner`` aligns to (0 for an aligner without one)."""
+    return int(getattr(aligner.params, "reference", 0))
 
 
 class Em(Stage):
@@ -123,6 +148,10 @@ class Em(Stage):
         except ValueError as exc:
             raise StageError(f"the initial segmentation: {exc}") from None
         aligner = ctx.make_stage("aligner", p.aligner)
+        warm_slot = p.aligner
+        if p.keep_share > 0 and "keep_share" in aligner.Params.model_fields:
+            warm_slot = Slot(plugin=p.aligner.plugin, **{**p.aligner.params, "keep_share": p.keep_share})
+        warm = ctx.make_stage("aligner", warm_slot)
         refiner = ctx.make_stage("refiner", p.refiner)
         seg = segmentation
         P = len(seg.part_names)
@@ -133,18 +162,18 @@ class Em(Stage):
         motions: RigidMotions | None = None
         for k in range(p.max_iterations):
             ctx.progress("EM iterations", k, p.max_iterations)
-            check_part_counts(seg, p.min_points, k)
+            thin = thin_parts(ctx, seg, p.min_points, reference_of(aligner), k, p.min_frames)
             part_motions = []
             for q in range(P):
                 ctx.progress(f"iteration {k}: aligning part {seg.part_names[q]!r}", q, P)
-                given = {}
+                last = None
                 if motions is not None and k >= p.cold_iterations and "motions" in aligner.inputs:
-                    given["motions"] = part_motion(motions, q)
+                    last = part_motion(motions, q)
                 part_points = points.subset(part_masks(seg, q))
-                out = ctx.run_stage(aligner, points=part_points, sequence=sequence, **given)
-                fitted: RigidMotions = out["motions"]  # type: ignore[assignment]
-                if p.repair_deg > 0 and "motions" in aligner.inputs and len(sequence) >= 3:
-                    fitted = repair_part(ctx, aligner, p.aligner, fitted, part_points, sequence, p.repair_deg)
+                if last is not None and k >= p.keep_from:
+                    fitted = align_part(ctx, warm, warm_slot, part_points, sequence, last, ~thin[q], p.repair_deg)
+                else:
+                    fitted = align_part(ctx, aligner, p.aligner, part_points, sequence, last, ~thin[q], p.repair_deg)
                 part_motions.append(fitted)
             motions = stack_motions(part_motions, seg.part_names)  # type: ignore[arg-type]
             out = ctx.run_stage(refiner, points=points, sequence=sequence, motions=motions, segmentation=seg)
@@ -225,6 +254,57 @@ def tolerance_stop(changed: list[int], back: int | None, total: int, share: floa
     return None
 
 
+def align_part(
+    ctx: Context,
+    aligner: Stage,
+    slot: Slot,
+    points: SurfacePoints,
+    sequence: MultiViewSequence,
+    last: RigidMotions | None,
+    usable: np.ndarray,
+    repair_deg: float,
+) -> RigidMotions:
+    """One part's motion over all frames from its CSPs ``points``: aligned (from ``last`` when
+    given) and repaired (``repair_part``) on the ``usable`` (F,) frames; the others get the pose
+    their nearest usable frames predict (``fill_poses``), residual NaN."""
+    F, names = len(sequence), tuple(sequence.frame_names)
+    kept = np.flatnonzero(usable)
+    ref = reference_of(aligner)
+    if len(kept) < F:
+        if "reference" not in aligner.Params.model_fields:
+            raise StageError(f"aligner {slot.plugin!r} has no reference frame to align a part without some frames")
+        sub = int(np.searchsorted(kept, ref))
+        points, sequence = frames_subset(points, sequence, kept.tolist())
+        if last is not None:
+            last = RigidMotions(last.poses[:, kept], last.part_names, points.frame_names, sub, last.residuals[:, kept])
+        slot = Slot(plugin=slot.plugin, **{**slot.params, "reference": sub})
+        aligner = ctx.make_stage("aligner", slot)
+    given = {} if last is None else {"motions": last}
+    fitted: RigidMotions = ctx.run_stage(aligner, points=points, sequence=sequence, **given)["motions"]  # type: ignore[assignment]
+    if repair_deg > 0 and "motions" in aligner.inputs and len(sequence) >= 3:
+        fitted = repair_part(ctx, aligner, slot, fitted, points, sequence, repair_deg)
+    if len(kept) == F:
+        return fitted
+    centre = points.frames[fitted.reference_frame]["positions"].mean(axis=0)
+    residuals = np.full((1, F), np.nan)
+    residuals[0, kept] = fitted.residuals[0]
+    return RigidMotions(fill_poses(fitted.poses[0], kept, F, centre)[None], fitted.part_names, names, ref, residuals)
+
+
+def fill_poses(poses: np.ndarray, kept: np.ndarray, frames: int, centre: np.ndarray) -> np.ndarray:
+    """(F, 4, 4) poses of ``frames`` frames from those of the ``kept`` (K,) ones (K, 4, 4), sorted:
+    a frame between two kept ones gets the pose interpolated between them (the rotation along the
+    geodesic, ``centre`` (3,) carried along the chord), one beyond the last or first the nearest's."""
+    out = np.empty((frames, 4, 4))
+    out[kept] = poses
+    gaps = np.setdiff1d(np.arange(frames), kept)
+    j = np.searchsorted(kept, gaps)
+    lo, hi = np.maximum(j - 1, 0), np.minimum(j, len(kept) - 1)
+    w = np.where(hi > lo, (gaps - kept[lo]) / np.maximum(kept[hi] - kept[lo], 1), 0.0)
+    out[gaps] = between(poses[lo], poses[hi], w, centre)
+    return out
+
+
 def stack_motions(parts: list[RigidMotions], names: tuple[str, ...]) -> RigidMotions:
     """One P-part RigidMotions from P one-part ones (the first part of each), named ``names``."""
     ref = {m.reference_frame for m in parts}
@@ -278,7 +358,9 @@ def realign_from(
         again: RigidMotions = ctx.run_stage(aligner, points=sub_points, sequence=sub_sequence, motions=start)["motions"]  # type: ignore[assignment]
     except StageError:
         return motions, 0  # a frame too thin to align: keep what the first alignment found
-    better = again.residuals[0, 1:] < np.nan_to_num(residuals[frames], nan=np.inf)
+    # RMS residuals: a cost lower by the aligner's keep_share is an RMS lower by its square root.
+    margin = np.sqrt(1 - float(getattr(aligner.params, "keep_share", 0.0)))
+    better = again.residuals[0, 1:] < margin * np.nan_to_num(residuals[frames], nan=np.inf)
     poses[frames[better]] = again.poses[0, 1:][better]
     residuals[frames[better]] = again.residuals[0, 1:][better]
     out = RigidMotions(poses[None], motions.part_names, motions.frame_names, ref, residuals[None])

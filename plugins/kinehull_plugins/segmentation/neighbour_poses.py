@@ -34,13 +34,23 @@ def neighbour_poses(poses: np.ndarray, centre: np.ndarray) -> np.ndarray:
         raise ValueError(f"neighbour predictions need at least 3 frames, got {F}")
     c = np.asarray(centre, dtype=np.float64)
     out = np.empty_like(P)
-    before, after = Rotation.from_matrix(P[:-2, :3, :3]), Rotation.from_matrix(P[2:, :3, :3])
-    out[1:-1, :3, :3] = (before * Rotation.from_rotvec(0.5 * (before.inv() * after).as_rotvec())).as_matrix()
-    at = _about(P, c)
-    out[1:-1, :3, 3] = (at[:-2] + at[2:]) / 2 - out[1:-1, :3, :3] @ c
-    out[1:-1, 3] = [0, 0, 0, 1]
+    out[1:-1] = between(P[:-2], P[2:], 0.5, c)
     out[0] = P[1] @ invert(P[2]) @ P[1]
     out[-1] = P[-2] @ invert(P[-3]) @ P[-2]
+    return out
+
+
+def between(a: np.ndarray, b: np.ndarray, w: float | np.ndarray, centre: np.ndarray) -> np.ndarray:
+    """(K, 4, 4) poses the share ``w`` (scalar or (K,)) of the way from ``a`` to ``b`` (K, 4, 4):
+    the rotation along the geodesic (slerp), and ``centre`` (3,), a reference-frame point of the
+    part, carried along the chord between its two positions (about the part, not the world origin)."""
+    w = np.broadcast_to(np.asarray(w, dtype=np.float64), (len(a),))
+    ra, rb = Rotation.from_matrix(a[:, :3, :3]), Rotation.from_matrix(b[:, :3, :3])
+    out = np.zeros((len(a), 4, 4))
+    out[:, :3, :3] = (ra * Rotation.from_rotvec(w[:, None] * (ra.inv() * rb).as_rotvec())).as_matrix()
+    at_a, at_b = _about(a, centre), _about(b, centre)
+    out[:, :3, 3] = at_a + w[:, None] * (at_b - at_a) - out[:, :3, :3] @ centre
+    out[:, 3, 3] = 1.0
     return out
 
 
