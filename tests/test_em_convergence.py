@@ -9,12 +9,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from kinehull.artifacts import RigidMotions, Segmentation
+from kinehull.artifacts import Metrics, MultiViewSequence, RigidMotions, Segmentation, SurfacePoints
 from kinehull.geometry.rigid import rotvec_matrix, to_matrix
-from kinehull.stage import Context, StageError
+from kinehull.stage import Context, Port, Slot, Stage, StageError
 from kinehull_plugins.segmentation.classify import NEITHER
-from kinehull_plugins.segmentation.em import fill_poses, thin_parts
+from kinehull_plugins.segmentation.em import Em, EmParams, fill_poses, thin_parts
 from kinehull_plugins.segmentation.neighbour_poses import pose_gaps
+from kinehull_plugins.segmentation.refiner import changes
 
 N = NEITHER
 
@@ -133,3 +134,88 @@ def test_a_part_too_thin_in_a_frame_is_aligned_without_it_and_its_pose_there_pre
     assert warm.reference_frame == 2 and np.isnan(warm.residuals[0, 3])
     rot, mm = motion_errors(warm.poses[0], true @ np.linalg.inv(true[2]))
     assert rot.max() < 1.0 and mm.max() < 10.0, (rot, mm)
+
+
+class _StillAligner(Stage):
+    """Every frame at the identity: the motions never change, whatever the labels."""
+
+    kind = "aligner"
+    name = "test-still"
+    inputs = {
+        "points": Port(SurfacePoints),
+        "sequence": Port(MultiViewSequence),
+        "motions": Port(RigidMotions, optional=True),
+    }
+    outputs = {"motions": Port(RigidMotions)}
+
+    def run(self, ctx: Context, points: SurfacePoints, sequence: MultiViewSequence, motions=None) -> dict:  # type: ignore[no-untyped-def]
+        F = len(sequence)
+        return {
+            "motions": RigidMotions(
+                np.tile(np.eye(4), (1, F, 1, 1)), ("p",), tuple(sequence.frame_names), 0, np.zeros((1, F))
+            )
+        }
+
+
+class _SwingingRefiner(Stage):
+    """Labels every CSP as the segmentation it is given, but flips CSPs 0-2 of frame 0 between the
+    parts every call: a 2-cycle whatever the motions."""
+
+    kind = "refiner"
+    name = "test-swing"
+    inputs = {
+        "points": Port(SurfacePoints),
+        "sequence": Port(MultiViewSequence),
+        "motions": Port(RigidMotions),
+        "segmentation": Port(Segmentation, optional=True),
+    }
+    outputs = {"segmentation": Port(Segmentation), "changes": Port(Metrics, optional=True)}
+
+    def run(self, ctx, points, sequence, motions, segmentation=None) -> dict:  # type: ignore[no-untyped-def]
+        labels = [np.array(lab) for lab in segmentation.labels]
+        labels[0][:3] = np.where(labels[0][:3] >= 0, 1 - labels[0][:3], NEITHER)
+        new = Segmentation.for_points(points, labels, segmentation.part_names)
+        return {"segmentation": new, "changes": changes(segmentation, new, points)}
+
+
+def test_a_csp_swinging_between_the_parts_ends_neither_and_the_loop_at_a_fixed_point(registry, tmp_path):
+    from toy_plugins import ToySource, ToySourceParams
+
+    F, n = 5, 40
+    sequence = ToySource(ToySourceParams(frames=F)).run(context(tmp_path))["sequence"]
+    frame = {
+        "positions": np.random.default_rng(0).normal(size=(n, 3)),
+        "colors": np.zeros((n, 3), np.float32),
+        "camera": np.zeros(n, np.int16),
+        "contour": np.zeros(n, np.int32),
+        "contour_index": np.arange(n, dtype=np.int32),
+        "visible": np.ones((n, len(sequence.rig)), bool),
+        "variance": np.zeros(n, np.float32),
+        "segments": np.zeros((n, 2, 3)),
+        "segment_ray": np.arange(n, dtype=np.int32),
+    }
+    points = SurfacePoints(
+        tuple(dict(frame) for _ in range(F)), tuple(sequence.frame_names), tuple(c.name for c in sequence.rig.cameras)
+    )
+    first = Segmentation.for_points(points, [np.repeat([0, 1], n // 2).astype(np.int16)] * F, ("body", "arm"))
+    stages = {"test-still": _StillAligner, "test-swing": _SwingingRefiner}
+
+    def make(kind: str, slot: Slot) -> Stage:
+        return stages[slot.plugin](stages[slot.plugin].Params.model_validate(slot.params))
+
+    def em(**params: object) -> tuple[dict, Context]:
+        ctx = Context("em", tmp_path, lambda f, xs: [f(x) for x in xs], lambda *a: None, lambda *a: None, make)
+        slots = {"aligner": Slot(plugin="test-still"), "refiner": Slot(plugin="test-swing"), "min_points": 3}
+        stage = Em(EmParams(**slots, cycle_share=0, repair_deg=0, **params))  # type: ignore[arg-type]
+        return stage.run(ctx, points=points, sequence=sequence, segmentation=first), ctx
+
+    out, _ = em(max_part_changes=0)  # the swing never settles
+    assert out["convergence"].scalars["converged"] == 0 and out["convergence"].arrays["changed"].tolist()[-1] == 3
+    out, ctx = em(max_part_changes=2)
+    conv = out["convergence"]
+    # 3 change part, then back, turning neither: no part changes, a fixed point
+    assert conv.arrays["changed"].tolist() == [3, 0] and conv.scalars["converged"] == 1, conv.arrays
+    assert conv.arrays["labels_changed"].tolist() == [3, 3]
+    lab = out["segmentation"].labels[0]
+    assert (lab[:3] == NEITHER).all() and (lab[3:] == first.labels[0][3:]).all()
+    assert all((a == b).all() for a, b in zip(out["segmentation"].labels[1:], first.labels[1:]))

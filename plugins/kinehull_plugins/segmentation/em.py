@@ -13,6 +13,7 @@ from kinehull.artifacts import Metrics, MultiViewSequence, RigidMotions, Segment
 from kinehull.stage import Context, Params, Port, Slot, Stage, StageError
 from kinehull_plugins.aligner.frame_store import shared_frames
 
+from .classify import NEITHER
 from .inputs import describe_capture, frames_subset
 from .neighbour_poses import between, neighbour_poses, pose_gaps
 from .refiner import changes
@@ -66,11 +67,22 @@ class EmParams(Params):
         "it lowers the aligner's cost by this share (the aligner's keep_share; 0: off)",
     )
     keep_from: int = Field(4, ge=1, description="the first iteration that keep_share holds poses in")
+    max_part_changes: int = Field(
+        0,
+        ge=0,
+        description="a CSP that changed part this many times is labelled neither from then on: its evidence "
+        "swings with the motions (0: off)",
+    )
 
 
 def part_masks(seg: Segmentation, part: int) -> list[np.ndarray]:
     """Per frame, (N_t,) bool: the CSPs labelled ``part``."""
     return [lab == part for lab in seg.labels]
+
+
+def part_changed(before: np.ndarray, after: np.ndarray) -> np.ndarray:
+    """(N,) int 1 where a CSP went from one part to another between labels (N,), else 0."""
+    return ((before != after) & (before != NEITHER) & (after != NEITHER)).astype(np.int64)
 
 
 def thin_frames(seg: Segmentation, min_points: int) -> list[int]:
@@ -159,6 +171,7 @@ class Em(Stage):
         relabelled: list[int] = []  # every label change, neither included
         converged = cycled = False
         history = [seg]  # the last three iterations' labels, for the 2-cycle test
+        swings = [np.zeros(len(lab), np.int64) for lab in seg.labels]  # part changes per CSP
         motions: RigidMotions | None = None
         for k in range(p.max_iterations):
             ctx.progress("EM iterations", k, p.max_iterations)
@@ -180,6 +193,13 @@ class Em(Stage):
             new, change = out["segmentation"], out["changes"]
             if not isinstance(new, Segmentation) or not isinstance(change, Metrics):
                 raise StageError(f"refiner {p.refiner.plugin!r} returned no segmentation or no changes")
+            if p.max_part_changes > 0:
+                swings = [n + part_changed(a, b) for n, a, b in zip(swings, seg.labels, new.labels)]
+                undecided = [n >= p.max_part_changes for n in swings]
+                new = Segmentation.for_points(
+                    points, [np.where(u, NEITHER, lab) for u, lab in zip(undecided, new.labels)], new.part_names
+                )
+                change = changes(seg, new, points)
             kept = thin_frames(new, p.min_points)
             if len(kept):
                 # A frame the new labels leave without a part would end the loop: the part's motion
