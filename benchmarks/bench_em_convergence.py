@@ -5,7 +5,7 @@ capture in the same run, interleaved case by case.
 
     .venv/bin/python benchmarks/bench_em_convergence.py --joints right_shoulder --noisy   # the noisy body model's miss
     .venv/bin/python benchmarks/bench_em_convergence.py --joints left_shoulder left_elbow --seeds 0 1 --noisy --clean
-    .venv/bin/python benchmarks/bench_em_convergence.py --quick        # rows(): the right shoulder, noisy, seed 0
+    .venv/bin/python benchmarks/bench_em_convergence.py --quick   # rows(): right shoulder, noisy, seed 0, RULES
 
 Each case is one exercise capture of the body model's acquisition (``pipelines/body_model.toml``:
 8 cameras, 320x240, 20 frames, light none; capture seed ``16 * seed + i`` as
@@ -161,8 +161,12 @@ def case_rows(
     yield {**case, "tree": "this", **em_figures_in(None, where, [*overrides, *new_overrides])}
 
 
+#: The two opt-in convergence rules together (docs/em_convergence.md).
+RULES = ["em.keep_share=0.01", "em.max_part_changes=2", "em.cycle_share=0"]
+
+
 def rows(quick: bool) -> list[dict]:
-    found = list(case_rows("right_shoulder", 0, True, "c3d9d62", [], []))
+    found = list(case_rows("right_shoulder", 0, True, "c3d9d62", [], RULES))
     base, new = found[0], found[-1]
     return [
         {
