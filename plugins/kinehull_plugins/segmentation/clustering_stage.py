@@ -45,7 +45,7 @@ from .clustering import (
     spread_seeds,
     trajectory_distances,
 )
-from .group_fit import CSPGroups, adopt_neighbours, continuity_score, fit_best, group_costs, repeated
+from .group_fit import CSPGroups, adopt_neighbours, best_candidates, continuity_score, fit_best
 from .inputs import describe_capture, sequence_inputs
 from .point_error import motion_point_errors, sequence_point_errors
 
@@ -96,12 +96,14 @@ def reference_groups(csps: CSPSet, pieces: Pieces, options: ClusterOptions, rng:
     return CSPGroups.of(csps, [pieces.rows(g) for g in groups])
 
 
-def predicted(poses: np.ndarray, t: int) -> np.ndarray:
-    """(S, 4, 4) constant-velocity guess of frame t from poses (S, F, 4, 4) of frames t-1, t-2."""
+def predicted(poses: np.ndarray, t: int, radius: float) -> tuple[np.ndarray, float]:
+    """(S, 4, 4) constant-velocity guess of frame t from poses (S, F, 4, 4) of frames t-1, t-2, and
+    the ``radius`` to score fits against it by (``continuity_score``): infinite in frame 1, where
+    there is no velocity yet and the guess (no motion) is no prediction."""
     prev = poses[:, t - 1]
     if t < 2:
-        return prev
-    return prev @ np.linalg.inv(poses[:, t - 2]) @ prev
+        return prev, np.inf
+    return prev @ np.linalg.inv(poses[:, t - 2]) @ prev, radius
 
 
 def track_groups(
@@ -118,8 +120,7 @@ def track_groups(
     _, centre, _ = point_moments(groups.csps.positions, groups.group, groups.n)
     around = nearest_groups(centre, neighbours)
     for t in range(1, F):
-        # No velocity yet in frame 1: the guess (no motion) is no prediction there.
-        guess, r = predicted(poses, t), (radius if t >= 2 else np.inf)
+        guess, r = predicted(poses, t, radius)
         starts = np.stack([poses[:, t - 1], guess]) if t >= 2 else poses[None, :, 0]
         fit = fit_best(groups, frames[0], frames[t], starts, options, guess, r)
         poses[:, t] = adopt_neighbours(groups, frames[0], frames[t], fit, around, options, guess, r)
@@ -150,12 +151,9 @@ def fit_parts(
     its members' CSPs, keeps its track."""
     poses = np.tile(np.eye(4), (part_csps.n, len(frames), 1, 1))
     for t in range(1, len(frames)):
-        guess, r = predicted(poses, t), (radius if t >= 2 else np.inf)
-        flat = starts[:, :, t].reshape(-1, 4, 4)
-        many = repeated(part_csps, len(starts))
-        cost = group_costs(many, frames[0], frames[t], flat, options)
-        score = continuity_score(many, cost, flat, guess, r).reshape(len(starts), part_csps.n)
-        given = starts[np.argmin(score, axis=0), np.arange(part_csps.n), t]
+        guess, r = predicted(poses, t, radius)
+        choice = best_candidates(part_csps, frames[0], frames[t], starts[:, :, t], options, guess, r)
+        given = starts[choice.best, np.arange(part_csps.n), t]
         tries = np.stack([given, guess]) if t >= 2 else given[None]
         poses[:, t] = fit_best(part_csps, frames[0], frames[t], tries, options, guess, r).motions
     return poses
@@ -185,7 +183,7 @@ def two_way_parts(
         one = CSPGroups.of(source, [np.arange(len(source))])
         for t in range(1, F):  # frame by frame: frame t's prediction is from the refitted t-1, t-2
             target = csps[t].subset(np.flatnonzero(labels[t] == p)).spread_subset(options.part_points)
-            guess, r = predicted(out[p][None], t), (options.continuity if t >= 2 else np.inf)
+            guess, r = predicted(out[p][None], t, options.continuity)
             best = np.inf
             for start in (poses[p, t], guess[0]):
                 M, info = align_pair(source, frames[0], target, frames[t], start, options.align)

@@ -267,6 +267,37 @@ def continuity_score(
     return cost * (1 + (d / radius) ** 2)
 
 
+@dataclass(frozen=True)
+class Choice:
+    """Per group the best of K candidate motions: best (S,) which candidate, cost (S,) its robust cost
+    (``group_costs``), score (S,) its ``continuity_score``."""
+
+    best: np.ndarray
+    cost: np.ndarray
+    score: np.ndarray
+
+
+def best_candidates(
+    groups: CSPGroups,
+    source: FrameImages,
+    target: FrameImages,
+    candidates: np.ndarray,
+    options: AlignOptions,
+    near: np.ndarray | None = None,
+    radius: float = np.inf,
+) -> Choice:
+    """Per group the candidate motion (of K: (K, S, 4, 4)) of least ``continuity_score`` against ``near``
+    (S, 4, 4), its cost and score: the K candidates scored in one batch (``repeated``)."""
+    K, S = candidates.shape[:2]
+    many = repeated(groups, K)
+    flat = candidates.reshape(K * S, 4, 4)
+    cost = group_costs(many, source, target, flat, options).reshape(K, S)
+    score = continuity_score(many, cost.ravel(), flat, near, radius).reshape(K, S)
+    best = np.argmin(score, axis=0)
+    every = np.arange(S)
+    return Choice(best, cost[best, every], score[best, every])
+
+
 def fit_best(
     groups: CSPGroups,
     source: FrameImages,
@@ -290,14 +321,10 @@ def fit_best(
     (6-19 cm off at most in the 8 exercises), that minimum does not.
     """
     K, S = len(starts), groups.n
-    many = repeated(groups, K)
-    fit = fit_groups(many, source, target, starts.reshape(K * S, 4, 4), options)
-    cost = group_costs(many, source, target, fit.motions, options)
-    score = continuity_score(many, cost, fit.motions, near, radius).reshape(K, S)
-    cost = cost.reshape(K, S)
-    best = np.argmin(score, axis=0)
-    pick = best * S + np.arange(S)
-    return GroupFit(fit.motions[pick], cost[best, np.arange(S)], fit.n_evals)
+    fit = fit_groups(repeated(groups, K), source, target, starts.reshape(K * S, 4, 4), options)
+    fitted = fit.motions.reshape(K, S, 4, 4)
+    choice = best_candidates(groups, source, target, fitted, options, near, radius)
+    return GroupFit(fitted[choice.best, np.arange(S)], choice.cost, fit.n_evals)
 
 
 def adopt_neighbours(
@@ -323,18 +350,14 @@ def adopt_neighbours(
         return fit.motions
     own = continuity_score(groups, fit.cost, fit.motions, near, radius)
     cand = fit.motions[neighbours.T]  # (k, S, 4, 4)
-    many = repeated(groups, k)
-    flat = cand.reshape(k * S, 4, 4)
-    score = continuity_score(many, group_costs(many, source, target, flat, options), flat, near, radius).reshape(k, S)
-    best = np.argmin(score, axis=0)
-    better = np.flatnonzero(score[best, np.arange(S)] < own)
+    choice = best_candidates(groups, source, target, cand, options, near, radius)
+    better = np.flatnonzero(choice.score < own)
     out = fit.motions.copy()
     if not len(better):
         return out
     sub = groups.take(better)
-    refit = fit_groups(sub, source, target, cand[best[better], better], options).motions
+    refit = fit_groups(sub, source, target, cand[choice.best[better], better], options).motions
     sub_near = None if near is None else near[better]
-    refit_score = continuity_score(sub, group_costs(sub, source, target, refit, options), refit, sub_near, radius)
-    keep = refit_score < own[better]
+    keep = best_candidates(sub, source, target, refit[None], options, sub_near, radius).score < own[better]
     out[better[keep]] = refit[keep]
     return out
