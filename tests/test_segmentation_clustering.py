@@ -110,10 +110,20 @@ def pipeline(motion: str, source: dict, init: dict | None = None) -> dict:
     return {"nodes": nodes}
 
 
-def test_motion_clustering_segments_the_shoulder_exercise(registry, tmp_path):
+def test_motion_clustering_segments_the_shoulder_exercise(registry, tmp_path, monkeypatch):
     from kinehull.artifacts import RigidMotions, Segmentation, SurfacePoints
     from kinehull.recording.mcap_store import read_run
+    from kinehull_plugins.segmentation import clustering_stage
 
+    # The stage must run its two-way rounds (the labels of this short capture come out alike without them).
+    calls = []
+    two_way = clustering_stage.two_way_parts
+
+    def counted(*args, **kwargs):
+        calls.append(1)
+        return two_way(*args, **kwargs)
+
+    monkeypatch.setattr(clustering_stage, "two_way_parts", counted)
     motion = "exercise:left_shoulder"
     result = run_pipeline(
         build_pipeline(pipeline(motion, SOURCE, {"samples": 12}), registry),
@@ -134,6 +144,7 @@ def test_motion_clustering_segments_the_shoulder_exercise(registry, tmp_path):
     # measured: right 0.989, neither 0.035, recall 0.80 (22 s on the loaded 2-core machine)
     assert s["right"] >= 0.97 and s["neither"] <= 0.08 and s["recall"] >= 0.6, s
     assert read_run(tmp_path / "run" / "run.mcap").output("cluster", "segmentation").same_as(seg)
+    assert len(calls) == clustering_stage.ClusterOptions.two_way
 
 
 def small_inputs(registry, tmp_path, motion: str, source: dict):
@@ -304,3 +315,10 @@ def test_two_way_fits_hold_the_arm_where_the_one_way_fit_loses_it(registry, tmp_
     fit = two_way_parts(csps[:F], frames[:F], poses, labels[:F], options)
     held = [off(fit[1, t], t) for t in range(F)]
     assert max(held) < 0.08 and np.median(held[9:]) < 0.05, held
+    # The arm lost in the labels too from frame 9 on (none of its CSPs won): those frames are thin, so
+    # its CSPs there are chosen afresh from its prediction, and one round carries the track through.
+    # Measured: 0-4 cm; with its labels as they are (thin_share 0) 20-56 cm off in frames 9-13.
+    thinned = [np.where(lab == 1, -1, lab) if t >= 9 else lab for t, lab in enumerate(labels[:F])]
+    fit = two_way_parts(csps[:F], frames[:F], poses, thinned, options)
+    held = [off(fit[1, t], t) for t in range(F)]
+    assert max(held) < 0.08, held

@@ -7,15 +7,18 @@
    a fit far from that prediction counts its cost more (``continuity_score``), and each group then
    tries its nearest groups' motions (``adopt_neighbours``). No chaining of pair motions, so one
    frame's error is not carried into the later ones.
-3. *Clusters*: truncated k-medoids on how differently two groups' tracks move their points
-   (``trajectory_distances``, metres over all frames), one cluster per part.
+3. *Clusters*: greedy consensus clusters (``consensus_clusters``) of how differently two groups'
+   tracks move their points (``trajectory_distances``, metres over all frames), one per part.
 4. *Part motions*: per frame, each cluster's motion refitted to the CSPs of all its groups, from the
    member's pose that explains them best.
-5. *Grow*: every CSP of every frame goes to the part whose motion explains it best over all frames
-   (Eq. 7 on the median errors, as the dominant-motion initialiser scores them); then each part's
-   motion is refitted to all frame-0 CSPs it won, and the CSPs labelled again (``grow`` rounds).
+5. *Labels*: every CSP of every frame goes to the part whose motion explains it best (Eq. 7 on its
+   median error over partner frames, ``label_by_motions``); a few spread partners for the labels
+   that only choose the next round's CSPs, every frame for the last. (Optional, off by default:
+   ``grow`` rounds refitting each part one-way to the frame-0 CSPs it won; the two-way rounds
+   refit each part to those CSPs anyway.)
 6. *Two-way*: each part's motion into frame t refitted with both frames' CSPs that it won (Eq. 4,
-   ``align_pair``), frame by frame, and every CSP labelled again (``two_way`` rounds).
+   ``align_pair``), frame by frame, its CSPs of a frame where it won too few chosen afresh from its
+   prediction, and every CSP labelled again (``two_way`` rounds).
 """
 
 from __future__ import annotations
@@ -28,6 +31,7 @@ import numpy as np
 from pydantic import Field, model_validator
 
 from kinehull.artifacts import MultiViewSequence, RigidMotions, Segmentation, SurfacePoints
+from kinehull.geometry.rigid import invert
 from kinehull.stage import Context, Params, Port, Stage, StageError
 from kinehull_plugins.aligner.align import AlignOptions, align_pair
 from kinehull_plugins.aligner.csp_set import CSPSet
@@ -57,7 +61,9 @@ class ClusterOptions:
     distance) of a cluster (``consensus_clusters``). distinct_ratio: see ``distinct``. part_points:
     CSPs (evenly spread) of a part's refit. starts: member tracks tried as a part's start in each
     frame. grow: refit-and-relabel rounds. two_way: rounds of two-way refits and relabelling
-    (``two_way_parts``). continuity: metres, how far from
+    (``two_way_parts``). thin_share: a part's frame with fewer CSPs than this share of its median
+    count is relabelled from the part's prediction in ``two_way_parts``. early_partners: partner
+    frames (spread) of the labellings before the last two-way round's. continuity: metres, how far from
     its constant-velocity prediction a fit may move its CSPs before its cost counts double
     (``fit_best``'s ``radius``). neighbours: nearest groups whose motions a group tries in each frame
     (``adopt_neighbours``). align: how each motion is fitted (``group_fit``): two
@@ -73,8 +79,10 @@ class ClusterOptions:
     distinct_ratio: float = 4.0
     part_points: int = 1000
     starts: int = 8
-    grow: int = 1
+    grow: int = 0
     two_way: int = 2
+    early_partners: int = 6
+    thin_share: float = 0.5
     continuity: float = 0.3
     neighbours: int = 3
     align: AlignOptions = AlignOptions(min_csps=0, levels=2, reweights=2, max_iters=20)
@@ -159,15 +167,41 @@ def fit_parts(
     return poses
 
 
+def frame0_labels(
+    csps: CSPSet,
+    frame: FrameImages,
+    frame0: FrameImages,
+    motions: np.ndarray,
+    options: ErrorOptions,
+    rule: str,
+    tau: float,
+) -> np.ndarray:
+    """(N,) Eq. 7 labels of one frame's CSPs, each part's error taken in frame 0 alone: the CSPs carried
+    back there by the inverse of each part's motion (P, 4, 4) from frame 0, raised by ``noise_floor``
+    as in ``label_by_motions``."""
+    errors = np.stack([motion_point_errors(csps, frame, frame0, invert(M), options) for M in motions])
+    return classify(errors + noise_floor([errors]), tau, rule)
+
+
+#: Metres (RMS over a part's CSPs): two starts of a fit this close are one (the LM ends at one minimum from both).
+SAME_START = 0.002
+
+
 def two_way_parts(
-    csps: list[CSPSet], frames: list[FrameImages], poses: np.ndarray, labels: list[np.ndarray], options: ClusterOptions
+    csps: list[CSPSet],
+    frames: list[FrameImages],
+    poses: np.ndarray,
+    labels: list[np.ndarray],
+    options: ClusterOptions,
+    rule: str = "ratio",
+    tau: float = 0.5,
 ) -> np.ndarray:
     """(P, F, 4, 4) each part's motion from frame 0 refitted two-way (Eq. 4, ``align_pair``): frame 0's
     CSPs labelled the part into frame t's images and frame t's CSPs labelled the part back into frame
     0's (``part_points`` of each, evenly spread), frame by frame, from two starts: its motion in
     ``poses`` (P, F, 4, 4) and the refitted motion of frame t-1 moved on at its velocity, the fit of
     least ``continuity_score`` (robust two-way cost) kept. ``labels``: per frame (N_t,), as
-    ``label_by_motions``.
+    ``label_by_motions`` with ``rule`` and ``tau``.
 
     Why: the one-way fit is wrong where the silhouettes of frame t do not hold the part's frame-0
     CSPs (the right shoulder exercise, frames 9-11: the arm end over end 60 cm off, at 0.6-0.8x
@@ -175,17 +209,34 @@ def two_way_parts(
     frame 0, where the arm hangs free of the body, are held there. The labels of frame t come from
     the one-way motions, so the rounds are repeated (``two_way``): each finds more of the part in
     the frames where the last one lost it.
+
+    In a frame where the part won fewer than ``thin_share`` of its median count over the frames, its
+    motion there was lost and its labels are no evidence of its CSPs: frame t's CSPs of the part are
+    chosen afresh by ``frame0_labels``, the part's motion the prediction from the refitted t-1, t-2.
+    So one round carries a track lost over several frames through all of them (the left shoulder,
+    seed 1: lost from frame 13 on; each plain round found 1-3 more frames, leaving 6 CSPs of the
+    arm in frame 17 after two).
     """
     P, F = poses.shape[:2]
+    counts = np.array([[np.count_nonzero(lab == p) for lab in labels] for p in range(P)])
+    thin = counts < options.thin_share * np.median(counts, axis=1, keepdims=True)
     out = np.tile(np.eye(4), (P, F, 1, 1))
     for p in range(P):  # a few parts
         source = csps[0].subset(np.flatnonzero(labels[0] == p)).spread_subset(options.part_points)
         one = CSPGroups.of(source, [np.arange(len(source))])
         for t in range(1, F):  # frame by frame: frame t's prediction is from the refitted t-1, t-2
-            target = csps[t].subset(np.flatnonzero(labels[t] == p)).spread_subset(options.part_points)
             guess, r = predicted(out[p][None], t, options.continuity)
+            won = labels[t]
+            if thin[p, t]:
+                motions = poses[:, t].copy()
+                motions[p] = guess[0]
+                won = frame0_labels(csps[t], frames[t], frames[0], motions, options.align.error_options, rule, tau)
+            target = csps[t].subset(np.flatnonzero(won == p)).spread_subset(options.part_points)
+            starts = [poses[p, t]]
+            if one.shift(guess, poses[p, t][None])[0] > SAME_START:
+                starts.append(guess[0])
             best = np.inf
-            for start in (poses[p, t], guess[0]):
+            for start in starts:
                 M, info = align_pair(source, frames[0], target, frames[t], start, options.align)
                 score = continuity_score(one, np.array([info.cost]), M[None], guess, r)[0]
                 if score < best:
@@ -243,17 +294,22 @@ def noise_floor(errors: list[np.ndarray]) -> float:
 
 
 def label_by_motions(
-    csps: list[CSPSet], frames: list[FrameImages], poses: np.ndarray, rule: str, tau: float
+    csps: list[CSPSet],
+    frames: list[FrameImages],
+    poses: np.ndarray,
+    rule: str,
+    tau: float,
+    partners: np.ndarray | None = None,
 ) -> list[np.ndarray]:
-    """Per frame (N_t,) int16 labels: Eq. 7 on each part's median error over every other frame
-    (``sequence_point_errors``), every error raised by ``noise_floor``.
+    """Per frame (N_t,) int16 labels: Eq. 7 on each part's median error over every other frame (of
+    ``partners`` where given: ``sequence_point_errors``), every error raised by ``noise_floor``.
 
     Why the floor: two motions that both explain a CSP leave it two errors at the noise level, whose
     ratio is noise too. Raised by the noise level, their ratio is near 1 and the CSP goes to
     neither, as Eq. 7 means for a CSP that no part explains clearly (the margin rule is unchanged).
     So a cluster whose motion is the same as another's (nothing moves) wins no CSPs.
     """
-    per_part = [sequence_point_errors(csps, frames, poses[p]) for p in range(len(poses))]
+    per_part = [sequence_point_errors(csps, frames, poses[p], partners=partners) for p in range(len(poses))]
     errors = [np.stack([e[t] for e in per_part]) for t in range(len(frames))]
     floor = noise_floor(errors)
     return [classify(e + floor, tau, rule) for e in errors]
@@ -322,12 +378,14 @@ def motion_clustering(
             break
         grown = part_groups(csps[0], rows, options.part_points)
         poses = fit_parts(grown, frames, poses[None], options.align, options.continuity)
-    labels = label_by_motions(csps, frames, poses, rule, tau)
-    for _ in range(options.two_way):
-        if min((labels[0] == k).sum() for k in range(P)) < options.min_group_csps:
+    # Labels that only choose the next two-way round's CSPs are medians over a few partner frames.
+    early = np.unique(np.linspace(0, len(frames) - 1, options.early_partners).round().astype(np.intp))
+    labels = label_by_motions(csps, frames, poses, rule, tau, early if options.two_way else None)
+    for k in range(options.two_way):
+        if min((labels[0] == q).sum() for q in range(P)) < options.min_group_csps:
             break
-        poses = two_way_parts(csps, frames, poses, labels, options)
-        labels = label_by_motions(csps, frames, poses, rule, tau)
+        poses = two_way_parts(csps, frames, poses, labels, options, rule, tau)
+        labels = label_by_motions(csps, frames, poses, rule, tau, early if k + 1 < options.two_way else None)
         grown = part_groups(csps[0], [np.flatnonzero(labels[0] == k) for k in range(P)], options.part_points)
     is_distinct = distinct(grown, frames, poses, options)
     order = largest_first(labels, P)
@@ -357,7 +415,7 @@ class MotionClusteringParams(Params):
         gt=1,
         description="a cluster is a part of its own where the others' motions explain its CSPs this much worse",
     )
-    grow: int = Field(1, ge=0, description="rounds of refitting each part to the frame-0 CSPs it won")
+    grow: int = Field(0, ge=0, description="rounds of refitting each part one-way to the frame-0 CSPs it won")
     two_way: int = Field(
         2, ge=0, description="rounds of refitting each part two-way to the CSPs it won in both frames, then relabelling"
     )

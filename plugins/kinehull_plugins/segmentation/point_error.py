@@ -59,8 +59,10 @@ def sequence_point_errors(
     frames: list[FrameImages],
     poses: np.ndarray,
     options: ErrorOptions = DEFAULT_ERROR,
+    partners: np.ndarray | None = None,
 ) -> list[np.ndarray]:
-    """Per frame t, (N_t,) the median error of its CSPs under one motion over every other frame.
+    """Per frame t, (N_t,) the median error of its CSPs under one motion over every other frame
+    (every other of the frames ``partners`` where given).
 
     poses: (F, 4, 4), ``X_t = poses[t] X_ref``. Frame t's CSPs are moved into every frame s != t by
     ``poses[s] poses[t]^-1``. The median, not the mean, because a CSP of the rigid part still
@@ -77,7 +79,7 @@ def sequence_point_errors(
     for t in range(F):
         errs = [
             motion_point_errors(csps_per_frame[t], frames[t], frames[s], poses[s] @ invert(poses[t]), options)
-            for s in range(F)
+            for s in (range(F) if partners is None else partners)
             if s != t
         ]
         out.append(np.median(errs, axis=0))
