@@ -282,8 +282,8 @@ def test_two_way_fits_hold_the_arm_where_the_one_way_fit_loses_it(registry, tmp_
     """The right shoulder exercise (20 frames, 160x120): from frame 9 on, frame 0's arm CSPs fitted
     one-way into frame t have a minimum far from the truth even from the true motion (the silhouettes
     there do not hold them); the two-way fit, with frame t's arm CSPs carried back to frame 0, holds
-    the arm from its own predictions. Measured: one-way 23 and 48 cm off in frames 9 and 13; two-way
-    0-4 cm in frames 0-13."""
+    the arm from its own predictions, also where the labels lost it. Measured: one-way 23 and 48 cm
+    off in frames 9 and 13; two-way 0-4 cm in frames 0-13."""
     from kinehull_plugins.evaluation.articulated import moved_parts
     from kinehull_plugins.evaluation.articulated_plugin import true_csp_parts
     from kinehull_plugins.segmentation.clustering_stage import ClusterOptions, two_way_parts
@@ -312,13 +312,10 @@ def test_two_way_fits_hold_the_arm_where_the_one_way_fit_loses_it(registry, tmp_
     F = 14  # the frames up to the worst one-way fit
     poses = true[:, :F].copy()
     poses[:, 9:] = np.eye(4)  # the track lost from frame 9 on: the fits start from their own predictions
-    fit = two_way_parts(csps[:F], frames[:F], poses, labels[:F], options)
-    held = [off(fit[1, t], t) for t in range(F)]
-    assert max(held) < 0.08 and np.median(held[9:]) < 0.05, held
-    # The arm lost in the labels too from frame 9 on (none of its CSPs won): those frames are thin, so
-    # its CSPs there are chosen afresh from its prediction, and one round carries the track through.
-    # Measured: 0-4 cm; with its labels as they are (thin_share 0) 20-56 cm off in frames 9-13.
+    # ... and lost in the labels too (none of the arm's CSPs won there): those frames are thin, so the
+    # arm's CSPs there are chosen afresh from its prediction, and one round carries the track through.
+    # Measured: 0-4 cm; with the labels as they are (thin_share 0) 20-56 cm off in frames 9-13.
     thinned = [np.where(lab == 1, -1, lab) if t >= 9 else lab for t, lab in enumerate(labels[:F])]
     fit = two_way_parts(csps[:F], frames[:F], poses, thinned, options)
     held = [off(fit[1, t], t) for t in range(F)]
-    assert max(held) < 0.08, held
+    assert max(held) < 0.08 and np.median(held[9:]) < 0.05, held
