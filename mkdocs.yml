@@ -34,6 +34,7 @@ nav:
       - Rigid temporal SFS: rigid_sfs.md
       - Segmentation: segmentation.md
       - Motion clustering, measured: motion_clustering.md
+      - "The EM loop's convergence": em_convergence.md
       - Joints: joints.md
       - Body model: body_model.md
       - Tracking and mocap exports: tracking.md

@@ -265,10 +265,10 @@ def distinct(part_csps: CSPGroups, frames: list[FrameImages], poses: np.ndarray,
     than ``distinct_ratio`` times that under its own. So clusters that split one rigid body (nothing
     moving) are not parts: their motions agree, whatever CSPs each part won.
 
-    ``part_csps`` are the CSPs each part won after the grow rounds (its cluster's before them): the
-    cluster of a limb can be one group of 24-60 CSPs, partly on the body beside it (the right elbow
-    exercise: 317 under the forearm's motion against 187 under the body's, where the forearm's 80
-    CSPs are explained far better by their own)."""
+    ``part_csps`` are the frame-0 CSPs each part won in the last labelling (its cluster's when no grow
+    or two-way round ran): the cluster of a limb can be one group of 24-60 CSPs, partly on the body
+    beside it (the right elbow exercise: 317 under the forearm's motion against 187 under the
+    body's, where the forearm's 80 CSPs are explained far better by their own)."""
     P = part_csps.n
     count, mean, second = point_moments(part_csps.csps.positions, part_csps.group, P)
     apart = trajectory_distances(poses, count, mean, second, np.inf)
