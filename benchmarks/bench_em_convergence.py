@@ -26,11 +26,11 @@ import os
 import subprocess
 import sys
 import tempfile
-import time
 from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
+from bench_clustering import NodeClock  # benchmarks/ is on the path (script or run_all)
 
 from kinehull.pipeline import apply_overrides, build_pipeline, read_pipeline_file
 from kinehull.recording.mcap_store import read_run
@@ -50,22 +50,6 @@ FIGURES = {
     "right_pct": "segmentation_right_pct",
     "neither_pct": "neither_pct",
 }
-
-
-class NodeClock:
-    """A runner ``log`` that keeps each node's CPU seconds, from its "running" line to its "done" line."""
-
-    def __init__(self) -> None:
-        self.cpu_s: dict[str, float] = {}
-        self._node: str | None = None
-        self._start = 0.0
-
-    def __call__(self, line: str) -> None:
-        if line.startswith("node '") and line.endswith(": running"):
-            self._node, self._start = line.split("'")[1], time.process_time()
-        elif self._node is not None and line.lstrip().startswith("done in"):
-            self.cpu_s[self._node] = time.process_time() - self._start
-            self._node = None
 
 
 def capture_overrides(joint: str, seed: int, noisy: bool) -> list[str]:
