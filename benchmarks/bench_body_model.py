@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from kinehull.artifacts import Metrics
 from kinehull.pipeline import load_pipeline
 from kinehull.recording.mcap_store import read_run
 from kinehull.registry import load_registry
@@ -49,9 +50,27 @@ def run_model(frames: int, size: str, variant: str, extra: list[str] | None = No
         "model_s": result.nodes["model"].wall_s,
         "model_peak_mb": result.nodes["model"].peak_mb,
         "exercise_s": [m.scalars["seconds"] for m in timing],  # type: ignore[attr-defined]
+        "em": [em_outcome(m) for m in timing],  # type: ignore[arg-type]
         "scalars": metrics.scalars,  # type: ignore[union-attr]
         "table": metrics.meta.get("table", ""),  # type: ignore[union-attr]
     }
+
+
+def em_outcome(timing: Metrics) -> str:
+    """One exercise's EM in a few words: ``left_elbow 3 FP [52, 4, 0]``: iterations, ``FP`` (a fixed
+    point), ``2c`` (stopped within tolerance) or ``-`` (neither), the CSPs that changed part per iteration."""
+    s = timing.scalars
+    if not s.get("em_iterations"):
+        return f"{timing.meta['exercise']} (no EM)"
+    how = (
+        "FP"
+        if s.get("em_converged") and not s.get("em_within_tolerance")
+        else "2c"
+        if s.get("em_within_tolerance")
+        else "-"
+    )
+    changed = timing.arrays.get("em_changed", np.zeros(0, dtype=np.int64)).tolist()
+    return f"{timing.meta['exercise']} {int(s['em_iterations'])} {how} {changed}"
 
 
 def rows_of(runs: dict[str, dict], frames: int, size: str) -> list[dict]:
@@ -106,6 +125,7 @@ def main() -> None:
             f"model {r['model_s']:.1f} s, model peak {r['model_peak_mb']:.0f} MB"
         )
         print(f"  per exercise (s): {per}")
+        print(f"  EM per exercise: {', '.join(r['em'])}")
         print(r["table"])
     print(f"\n{'stage':<44} {'size':<28} {'time s':>8} {'anchor s':>9} {'ratio':>6}")
     for row in rows_of(runs, args.frames, args.size):

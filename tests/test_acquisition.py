@@ -104,7 +104,12 @@ def test_body_model_pipeline_on_an_acquisition_folder(folder: Path, tmp_path: Pa
     model = read_model(out / "artifacts")
     assert model.part_names[0] == "torso" and len(model.tree.joint_names) == 8
     assert model.tree.hinge_names == ("left_elbow", "right_elbow", "left_knee", "right_knee")
-    scalars = read_run(out / "run.mcap").output("evaluate", "metrics").meta["scalars"]  # type: ignore[attr-defined]
+    run = read_run(out / "run.mcap")
+    scalars = run.output("evaluate", "metrics").meta["scalars"]  # type: ignore[attr-defined]
+    # each exercise's record carries its segmentation stage's convergence (the truth: no iterations)
+    timing = run.iterations("model", "timing")
+    assert [m.meta["exercise"] for m in timing] == list(JOINT_NAMES)  # type: ignore[attr-defined]
+    assert all(m.scalars["em_iterations"] == 0 and m.scalars["seconds"] > 0 for m in timing)  # type: ignore[attr-defined]
     for joint in ("left_shoulder", "right_shoulder", "left_hip", "right_hip"):
         assert scalars[f"{joint}_centre_mm"] < 25, (joint, scalars)
     assert scalars["axis_max_deg"] < 3 and scalars["parts_right_pct"] > 50

@@ -134,10 +134,14 @@ class FromExercises(Stage):
             ctx.progress("exercises", i, len(JOINT_NAMES))
             t0 = time.perf_counter()
             with ctx.scope(f"exercise {name!r}"):  # its sub-stages' warnings name it
-                result, joint = self._exercise(ctx, acquisition[name], reference, ref_points)
+                result, joint, convergence = self._exercise(ctx, acquisition[name], reference, ref_points)
             exercises[name] = result
             joints.append(joint)
-            took = Metrics({"scalars": {"seconds": time.perf_counter() - t0}, "exercise": name})
+            # The exercise's EM convergence beside its time: a reviewer sees which exercise did not settle.
+            em = convergence.scalars if convergence is not None else {}
+            scalars = {"seconds": time.perf_counter() - t0, **{f"em_{k}": v for k, v in em.items()}}
+            changed = convergence.arrays.get("changed") if convergence is not None else None
+            took = Metrics({"scalars": scalars, "exercise": name}, {} if changed is None else {"em_changed": changed})
             ctx.record_iteration(i, {"joints": Joints((joint,)), "timing": took})
         ctx.progress("exercises", len(JOINT_NAMES), len(JOINT_NAMES))
         positions = ref_points.frames[0]["positions"]
@@ -177,8 +181,9 @@ class FromExercises(Stage):
 
     def _exercise(
         self, ctx: Context, capture: Capture, reference: MultiViewSequence, ref_points: SurfacePoints
-    ) -> tuple[ExerciseResult, Joint]:
-        """One exercise: its joint and its moving/still CSPs, in the reference capture's frame."""
+    ) -> tuple[ExerciseResult, Joint, Metrics | None]:
+        """One exercise: its joint and its moving/still CSPs, in the reference capture's frame, and
+        the EM's convergence (None from a segmentation stage that gives none)."""
         p: FromExercisesParams = self.params  # type: ignore[assignment]
         name, sequence = capture.name, capture.sequence
         j = JOINT_NAMES.index(name)
@@ -262,7 +267,8 @@ class FromExercises(Stage):
             PART_NAMES[JOINT_PARENT[j]],
             PART_NAMES[JOINT_CHILD[j]],
         )
-        return result, joint
+        convergence = em.get("convergence")
+        return result, joint, convergence if isinstance(convergence, Metrics) else None
 
     def _to_reference(
         self,
