@@ -157,6 +157,16 @@ class _StillAligner(Stage):
         }
 
 
+class _WarningAligner(_StillAligner):
+    """The still aligner, warning about every alignment it makes."""
+
+    name = "test-warn"
+
+    def run(self, ctx: Context, points: SurfacePoints, sequence: MultiViewSequence, motions=None) -> dict:  # type: ignore[no-untyped-def]
+        ctx.warn(f"alignment probably failed in frame 000001 ({len(points.frames[0]['positions'])} CSPs)")
+        return super().run(ctx, points, sequence, motions)
+
+
 class _SwingingRefiner(Stage):
     """Labels every CSP as the segmentation it is given, but flips CSPs 0-2 of frame 0 between the
     parts every call: a 2-cycle whatever the motions."""
@@ -198,7 +208,7 @@ def test_a_csp_swinging_between_the_parts_ends_neither_and_the_loop_at_a_fixed_p
         tuple(dict(frame) for _ in range(F)), tuple(sequence.frame_names), tuple(c.name for c in sequence.rig.cameras)
     )
     first = Segmentation.for_points(points, [np.repeat([0, 1], n // 2).astype(np.int16)] * F, ("body", "arm"))
-    stages = {"test-still": _StillAligner, "test-swing": _SwingingRefiner}
+    stages = {"test-still": _StillAligner, "test-swing": _SwingingRefiner, "test-warn": _WarningAligner}
 
     def make(kind: str, slot: Slot) -> Stage:
         return stages[slot.plugin](stages[slot.plugin].Params.model_validate(slot.params))
@@ -206,12 +216,15 @@ def test_a_csp_swinging_between_the_parts_ends_neither_and_the_loop_at_a_fixed_p
     def em(**params: object) -> tuple[dict, Context]:
         ctx = Context("em", tmp_path, lambda f, xs: [f(x) for x in xs], lambda *a: None, lambda *a: None, make)
         slots = {"aligner": Slot(plugin="test-still"), "refiner": Slot(plugin="test-swing"), "min_points": 3}
-        stage = Em(EmParams(**slots, cycle_share=0, repair_deg=0, **params))  # type: ignore[arg-type]
+        slots |= {k: params.pop(k) for k in ("aligner",) if k in params}
+        stage = Em(EmParams(**slots, repair_deg=0, **params))  # type: ignore[arg-type]
         return stage.run(ctx, points=points, sequence=sequence, segmentation=first), ctx
 
-    out, _ = em(max_part_changes=0)  # the swing never settles
+    out, _ = em(max_part_changes=0, cycle_share=0)  # the swing never settles
     assert out["convergence"].scalars["converged"] == 0 and out["convergence"].arrays["changed"].tolist()[-1] == 3
-    out, ctx = em(max_part_changes=2)
+    out, _ = em(max_part_changes=0, cycle_share=0.1)  # the 2-cycle stop: within tolerance, not a fixed point
+    assert out["convergence"].scalars["within_tolerance"] == 1 and out["convergence"].scalars["converged"] == 0
+    out, ctx = em()  # the defaults (max_part_changes 2, no 2-cycle stop)
     conv = out["convergence"]
     # 3 change part, then back, turning neither: no part changes, a fixed point
     assert conv.arrays["changed"].tolist() == [3, 0] and conv.scalars["converged"] == 1, conv.arrays
@@ -219,3 +232,12 @@ def test_a_csp_swinging_between_the_parts_ends_neither_and_the_loop_at_a_fixed_p
     lab = out["segmentation"].labels[0]
     assert (lab[:3] == NEITHER).all() and (lab[3:] == first.labels[0][3:]).all()
     assert all((a == b).all() for a, b in zip(out["segmentation"].labels[1:], first.labels[1:]))
+    # The aligner's warnings: only the last iteration's, named by iteration and part, and a count of the others
+    out, ctx = em(aligner=Slot(plugin="test-warn"), max_part_changes=0, max_iterations=3)
+    aligned = [w for w in ctx.warnings if "alignment" in w]
+    assert aligned == [
+        "iteration 2: part 'body': alignment probably failed in frame 000001 (20 CSPs)",
+        "iteration 2: part 'arm': alignment probably failed in frame 000001 (20 CSPs)",
+        "4 alignment warning(s) of earlier iterations not shown: they concern motions a later iteration "
+        "replaced (each iteration's motions are in the run's record)",
+    ], ctx.warnings

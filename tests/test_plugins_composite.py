@@ -135,3 +135,22 @@ def test_warnings_inside_a_scope_name_the_item(tmp_path):
         "exercise 'left_elbow': frame 3: few points",
         "done",
     ]
+
+
+def test_held_warnings_are_collected_with_their_own_scopes_and_shown_if_the_block_fails(tmp_path):
+    """A composite re-running a sub-stage holds the warnings about results it will replace, and
+    gives again those it keeps, in its own scopes; a failure inside shows what was held."""
+    ctx = Context("em", tmp_path, None, lambda *a: None, None, None)  # type: ignore[arg-type]
+    with ctx.scope("exercise 'left_elbow'"):
+        with ctx.held_warnings() as held:
+            with ctx.scope("part 'arm'"):
+                ctx.warn("alignment probably failed")
+        assert ctx.warnings == [] and held == ["part 'arm': alignment probably failed"]
+        ctx.warn(f"iteration 3: {held[0]}")
+        with pytest.raises(ValueError), ctx.held_warnings():
+            ctx.warn("few points")
+            raise ValueError("no part left")
+    assert ctx.warnings == [
+        "exercise 'left_elbow': iteration 3: part 'arm': alignment probably failed",
+        "exercise 'left_elbow': few points",
+    ]

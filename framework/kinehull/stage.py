@@ -88,10 +88,15 @@ class Context:
         self.seed = seed
         self.warnings: list[str] = []
         self._scopes: list[str] = []
+        self._held: list[tuple[list[str], int]] = []  # each hold's list, and the scopes open when it began
 
     def warn(self, message: str) -> None:
         """Report a degradation the run goes on with (shown, and kept in the node's record),
-        prefixed by the open ``scope`` labels."""
+        prefixed by the open ``scope`` labels; inside ``held_warnings``, collected there instead."""
+        if self._held:
+            held, depth = self._held[-1]
+            held.append(": ".join([*self._scopes[depth:], message]))  # its own scopes: warned again in the outer ones
+            return
         message = ": ".join([*self._scopes, message])
         self.warnings.append(message)
         print(f"  [{self.node}] warning: {message}", file=sys.stderr)
@@ -133,6 +138,23 @@ class Context:
             yield
         finally:
             self._scopes.pop()
+
+    @contextmanager
+    def held_warnings(self) -> Iterator[list[str]]:
+        """Warnings given inside (by this stage or its sub-stages) are collected in the list it
+        yields, neither shown nor kept: a composite that runs a sub-stage again and again (the EM's
+        aligner, every iteration) ``warn``s again only those about the result it keeps. If the block
+        raises, they are given as warnings before the error goes on."""
+        held: list[str] = []
+        self._held.append((held, len(self._scopes)))
+        try:
+            yield held
+        except BaseException:
+            self._held.pop()
+            for message in held:  # what led up to a failure is shown after all
+                self.warn(message)
+            raise
+        self._held.pop()
 
     def make_stage(self, kind: str, slot: Slot) -> Stage:
         """Instantiate a sub-stage chosen in a slot (already validated at load time)."""

@@ -32,8 +32,10 @@ class EmParams(Params):
     count_neither: bool = Field(
         False, description="a CSP going to or from neither counts as a change (else only part-to-part changes)"
     )
+    # Off by default: max_part_changes resolves a 2-cycle into a fixed point (its flipping CSPs turn
+    # neither), where this stop ended the loop within tolerance (docs/em_convergence.md).
     cycle_share: float = Field(
-        0.002,
+        0.0,
         ge=0,
         le=1,
         description="stop, converged within tolerance, when at most this share of the CSPs changed and most of "
@@ -59,8 +61,12 @@ class EmParams(Params):
         description="re-align a part's frames whose pose is this far from their neighbours' prediction, "
         "from that prediction, keeping the better fit (0: off)",
     )
+    # On from iteration 4: on the noisy body model's right shoulder the arm's motion otherwise slides
+    # between two basins of equal cost and the loop never settles; from iteration 3 it held the
+    # arm in the wrong one (30.7 mm). Measured on 16 arm captures and both body models
+    # (docs/em_convergence.md).
     keep_share: float = Field(
-        0.0,
+        0.01,
         ge=0,
         lt=1,
         description="from iteration keep_from on, a frame keeps its last pose unless re-aligning (or repairing) "
@@ -68,7 +74,7 @@ class EmParams(Params):
     )
     keep_from: int = Field(4, ge=1, description="the first iteration that keep_share holds poses in")
     max_part_changes: int = Field(
-        0,
+        2,
         ge=0,
         description="a CSP that changed part this many times is labelled neither from then on: its evidence "
         "swings with the motions (0: off)",
@@ -173,21 +179,27 @@ class Em(Stage):
         history = [seg]  # the last three iterations' labels, for the 2-cycle test
         swings = [np.zeros(len(lab), np.int64) for lab in seg.labels]  # part changes per CSP
         motions: RigidMotions | None = None
+        aligned_warnings: list[str] = []  # the last iteration's alignment warnings
+        superseded = 0  # the earlier iterations' ones
         for k in range(p.max_iterations):
             ctx.progress("EM iterations", k, p.max_iterations)
             thin = thin_parts(ctx, seg, p.min_points, reference_of(aligner), k, p.min_frames)
             part_motions = []
-            for q in range(P):
-                ctx.progress(f"iteration {k}: aligning part {seg.part_names[q]!r}", q, P)
-                last = None
-                if motions is not None and k >= p.cold_iterations and "motions" in aligner.inputs:
-                    last = part_motion(motions, q)
-                part_points = points.subset(part_masks(seg, q))
-                if last is not None and k >= p.keep_from:
-                    fitted = align_part(ctx, warm, warm_slot, part_points, sequence, last, ~thin[q], p.repair_deg)
-                else:
-                    fitted = align_part(ctx, aligner, p.aligner, part_points, sequence, last, ~thin[q], p.repair_deg)
-                part_motions.append(fitted)
+            # The aligner's warnings concern this iteration's motions, which the next one replaces:
+            # only the last iteration's are given (with a count of the others), not one set per iteration.
+            with ctx.held_warnings() as held:
+                for q in range(P):
+                    ctx.progress(f"iteration {k}: aligning part {seg.part_names[q]!r}", q, P)
+                    last = None
+                    if motions is not None and k >= p.cold_iterations and "motions" in aligner.inputs:
+                        last = part_motion(motions, q)
+                    part_points = points.subset(part_masks(seg, q))
+                    slot, stage = (warm_slot, warm) if last is not None and k >= p.keep_from else (p.aligner, aligner)
+                    with ctx.scope(f"part {seg.part_names[q]!r}"):
+                        fitted = align_part(ctx, stage, slot, part_points, sequence, last, ~thin[q], p.repair_deg)
+                    part_motions.append(fitted)
+            superseded += len(aligned_warnings)
+            aligned_warnings = [f"iteration {k}: {w}" for w in held]
             motions = stack_motions(part_motions, seg.part_names)  # type: ignore[arg-type]
             out = ctx.run_stage(refiner, points=points, sequence=sequence, motions=motions, segmentation=seg)
             new, change = out["segmentation"], out["changes"]
@@ -238,6 +250,13 @@ class Em(Stage):
                 )
                 break
         ctx.progress("EM iterations", len(changed), p.max_iterations)
+        for w in aligned_warnings:
+            ctx.warn(w)
+        if superseded:
+            ctx.warn(
+                f"{superseded} alignment warning(s) of earlier iterations not shown: they concern motions a later "
+                "iteration replaced (each iteration's motions are in the run's record)"
+            )
         if not (converged or cycled):
             ctx.warn(
                 f"EM did not converge in {p.max_iterations} iterations ({changed[-1]} labels changed in the last): "
