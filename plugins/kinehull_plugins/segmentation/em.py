@@ -181,82 +181,88 @@ class Em(Stage):
         motions: RigidMotions | None = None
         aligned_warnings: list[str] = []  # the last iteration's alignment warnings
         superseded = 0  # the earlier iterations' ones
-        for k in range(p.max_iterations):
-            ctx.progress("EM iterations", k, p.max_iterations)
-            thin = thin_parts(ctx, seg, p.min_points, reference_of(aligner), k, p.min_frames)
-            part_motions = []
-            # The aligner's warnings concern this iteration's motions, which the next one replaces:
-            # only the last iteration's are given (with a count of the others), not one set per iteration.
-            with ctx.held_warnings() as held:
-                for q in range(P):
-                    ctx.progress(f"iteration {k}: aligning part {seg.part_names[q]!r}", q, P)
-                    last = None
-                    if motions is not None and k >= p.cold_iterations and "motions" in aligner.inputs:
-                        last = part_motion(motions, q)
-                    part_points = points.subset(part_masks(seg, q))
-                    slot, stage = (warm_slot, warm) if last is not None and k >= p.keep_from else (p.aligner, aligner)
-                    with ctx.scope(f"part {seg.part_names[q]!r}"):
-                        fitted = align_part(ctx, stage, slot, part_points, sequence, last, ~thin[q], p.repair_deg)
-                    part_motions.append(fitted)
-            superseded += len(aligned_warnings)
-            aligned_warnings = [f"iteration {k}: {w}" for w in held]
-            motions = stack_motions(part_motions, seg.part_names)  # type: ignore[arg-type]
-            out = ctx.run_stage(refiner, points=points, sequence=sequence, motions=motions, segmentation=seg)
-            new, change = out["segmentation"], out["changes"]
-            if not isinstance(new, Segmentation) or not isinstance(change, Metrics):
-                raise StageError(f"refiner {p.refiner.plugin!r} returned no segmentation or no changes")
-            if p.max_part_changes > 0:
-                swings = [n + part_changed(a, b) for n, a, b in zip(swings, seg.labels, new.labels)]
-                undecided = [n >= p.max_part_changes for n in swings]
-                new = Segmentation.for_points(
-                    points, [np.where(u, NEITHER, lab) for u, lab in zip(undecided, new.labels)], new.part_names
-                )
-                change = changes(seg, new, points)
-            kept = thin_frames(new, p.min_points)
-            if len(kept):
-                # A frame the new labels leave without a part would end the loop: the part's motion
-                # there was wrong (a failed alignment), so that frame's last labels stay for the next.
-                new = Segmentation.for_points(
-                    points, [seg.labels[t] if t in kept else lab for t, lab in enumerate(new.labels)], new.part_names
-                )
-                change = changes(seg, new, points)
-                frames = ", ".join(seg.frame_names[t] for t in kept[:8])
+        try:
+            for k in range(p.max_iterations):
+                ctx.progress("EM iterations", k, p.max_iterations)
+                thin = thin_parts(ctx, seg, p.min_points, reference_of(aligner), k, p.min_frames)
+                part_motions = []
+                # The aligner's warnings concern this iteration's motions, which the next one replaces:
+                # only the last iteration's are given (with a count of the others), not one set per iteration.
+                with ctx.held_warnings() as held:
+                    for q in range(P):
+                        ctx.progress(f"iteration {k}: aligning part {seg.part_names[q]!r}", q, P)
+                        last = None
+                        if motions is not None and k >= p.cold_iterations and "motions" in aligner.inputs:
+                            last = part_motion(motions, q)
+                        part_points = points.subset(part_masks(seg, q))
+                        slot, stage = (
+                            (warm_slot, warm) if last is not None and k >= p.keep_from else (p.aligner, aligner)
+                        )
+                        with ctx.scope(f"part {seg.part_names[q]!r}"):
+                            fitted = align_part(ctx, stage, slot, part_points, sequence, last, ~thin[q], p.repair_deg)
+                        part_motions.append(fitted)
+                superseded += len(aligned_warnings)
+                aligned_warnings = [f"iteration {k}: {w}" for w in held]
+                motions = stack_motions(part_motions, seg.part_names)  # type: ignore[arg-type]
+                out = ctx.run_stage(refiner, points=points, sequence=sequence, motions=motions, segmentation=seg)
+                new, change = out["segmentation"], out["changes"]
+                if not isinstance(new, Segmentation) or not isinstance(change, Metrics):
+                    raise StageError(f"refiner {p.refiner.plugin!r} returned no segmentation or no changes")
+                if p.max_part_changes > 0:
+                    swings = [n + part_changed(a, b) for n, a, b in zip(swings, seg.labels, new.labels)]
+                    undecided = [n >= p.max_part_changes for n in swings]
+                    new = Segmentation.for_points(
+                        points, [np.where(u, NEITHER, lab) for u, lab in zip(undecided, new.labels)], new.part_names
+                    )
+                    change = changes(seg, new, points)
+                kept = thin_frames(new, p.min_points)
+                if len(kept):
+                    # A frame the new labels leave without a part would end the loop: the part's motion
+                    # there was wrong (a failed alignment), so that frame's last labels stay for the next.
+                    new = Segmentation.for_points(
+                        points,
+                        [seg.labels[t] if t in kept else lab for t, lab in enumerate(new.labels)],
+                        new.part_names,
+                    )
+                    change = changes(seg, new, points)
+                    frames = ", ".join(seg.frame_names[t] for t in kept[:8])
+                    ctx.warn(
+                        f"iteration {k}: frame(s) {frames} keep their last labels: the new ones leave a part with "
+                        f"fewer than {p.min_points} CSPs"
+                    )
+                ctx.record_iteration(k, {"segmentation": new, "motions": motions, "changes": change})
+                seg = new
+                history = [*history[-2:], seg]
+                key = "labels_changed" if p.count_neither else "parts_changed"
+                changed.append(int(change.scalars[key]))
+                relabelled.append(int(change.scalars["labels_changed"]))
+                total = max(sum(points.counts()), 1)
+                if changed[-1] <= p.tol * total:
+                    converged = True
+                    break
+                back = int(changes(history[0], seg, points).scalars[key]) if len(history) == 3 else None
+                stop = tolerance_stop(changed, back, total, p.cycle_share, p.settle_iterations)
+                if stop is not None:
+                    cycled = True
+                    if stop == "2-cycle":
+                        why = f"only {back} differ from two iterations before (a 2-cycle"
+                    else:
+                        last = ", ".join(map(str, changed[-p.settle_iterations :]))
+                        why = f"the last {p.settle_iterations} iterations changed {last} (a drift"
+                    ctx.warn(
+                        f"EM converged within tolerance, not to a fixed point: {changed[-1]} labels changed in "
+                        f"iteration {k}, and {why}; cycle_share={p.cycle_share})"
+                    )
+                    break
+        finally:  # on an error too: the last alignments' warnings may explain it
+            for w in aligned_warnings:
+                ctx.warn(w)
+            if superseded:
                 ctx.warn(
-                    f"iteration {k}: frame(s) {frames} keep their last labels: the new ones leave a part with "
-                    f"fewer than {p.min_points} CSPs"
+                    f"{superseded} alignment warning(s) of earlier iterations not shown: they concern motions a "
+                    "later iteration replaced (each iteration's motions are in the run's record)"
                 )
-            ctx.record_iteration(k, {"segmentation": new, "motions": motions, "changes": change})
-            seg = new
-            history = [*history[-2:], seg]
-            key = "labels_changed" if p.count_neither else "parts_changed"
-            changed.append(int(change.scalars[key]))
-            relabelled.append(int(change.scalars["labels_changed"]))
-            total = max(sum(points.counts()), 1)
-            if changed[-1] <= p.tol * total:
-                converged = True
-                break
-            back = int(changes(history[0], seg, points).scalars[key]) if len(history) == 3 else None
-            stop = tolerance_stop(changed, back, total, p.cycle_share, p.settle_iterations)
-            if stop is not None:
-                cycled = True
-                if stop == "2-cycle":
-                    why = f"only {back} differ from two iterations before (a 2-cycle"
-                else:
-                    last = ", ".join(map(str, changed[-p.settle_iterations :]))
-                    why = f"the last {p.settle_iterations} iterations changed {last} (a drift"
-                ctx.warn(
-                    f"EM converged within tolerance, not to a fixed point: {changed[-1]} labels changed in "
-                    f"iteration {k}, and {why}; cycle_share={p.cycle_share})"
-                )
-                break
         ctx.progress("EM iterations", len(changed), p.max_iterations)
-        for w in aligned_warnings:
-            ctx.warn(w)
-        if superseded:
-            ctx.warn(
-                f"{superseded} alignment warning(s) of earlier iterations not shown: they concern motions a later "
-                "iteration replaced (each iteration's motions are in the run's record)"
-            )
         if not (converged or cycled):
             ctx.warn(
                 f"EM did not converge in {p.max_iterations} iterations ({changed[-1]} labels changed in the last): "
