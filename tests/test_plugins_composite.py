@@ -154,3 +154,27 @@ def test_held_warnings_are_collected_with_their_own_scopes_and_shown_if_the_bloc
         "exercise 'left_elbow': iteration 3: part 'arm': alignment probably failed",
         "exercise 'left_elbow': few points",
     ]
+
+
+def test_an_iterating_sub_stage_run_again_is_numbered_on_not_merged(registry, tmp_path):
+    """A composite that runs its loop once per item (the body model: the EM per exercise) records
+    each item's iterations 0, 1 again: they are numbered on after the last, every one readable
+    (before, the second item's iteration 0 was merged with the first's and could not be decoded)."""
+    raw = toy_plugins.em_pipeline({"plugin": "toy-volume"}, iterations=2)
+    raw["nodes"]["em"]["params"]["repeats"] = 3
+    run_pipeline(build_pipeline(raw, registry), tmp_path / "em", registry, log=lambda s: None)
+    its = read_run(tmp_path / "em" / "run.mcap").iterations("em", "metrics")
+    assert len(its) == 6 and all(isinstance(m, Metrics) for m in its)
+
+
+def test_iteration_numbers_per_port():
+    """Each port numbers its own series: one starting again moves on past the last; a port seen first
+    keeps the stage's numbers; a series that goes on keeps its shift."""
+    recorded: list[tuple[int, tuple[str, ...]]] = []
+    ctx = Context("model", Path("."), None, lambda *a: None, lambda n, k, out: recorded.append((k, tuple(out))), None)  # type: ignore[arg-type]
+    m = Metrics({"scalars": {}})
+    for item in range(2):
+        for k in range(3):
+            ctx.record_iteration(k, {"segmentation": m, "changes": m})
+        ctx.record_iteration(item, {"joints": m, "none": None})
+    assert [k for k, _ in recorded] == [0, 1, 2, 0, 3, 4, 5, 1]

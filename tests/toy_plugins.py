@@ -102,6 +102,7 @@ class Volume(Stage):
 class RepeatParams(Params):
     step: Slot = Slot(plugin="toy-volume")
     iterations: int = 3
+    repeats: int = 1  # the whole loop again, once per item (as the body model runs the EM per exercise)
 
 
 class Repeat(Stage):
@@ -117,9 +118,11 @@ class Repeat(Stage):
     def run(self, ctx: Context, hull: VoxelHull) -> dict:
         sub = ctx.make_stage("evaluator", self.params.step)
         out: dict = {}
-        for i in range(self.params.iterations):
-            out = ctx.run_stage(sub, hull=hull)
-            ctx.record_iteration(i, out)
+        for r in range(self.params.repeats):
+            with ctx.scope(f"item {r}"):
+                for i in range(self.params.iterations):
+                    out = ctx.run_stage(sub, hull=hull)
+                    ctx.record_iteration(i, out)
         return out
 
 

@@ -89,6 +89,8 @@ class Context:
         self.warnings: list[str] = []
         self._scopes: list[str] = []
         self._held: list[tuple[list[str], int]] = []  # each hold's list, and the scopes open when it began
+        self._iteration_next: dict[str, int] = {}  # per port, the first iteration number not yet recorded
+        self._iteration_shift: dict[str, int] = {}  # per port, what the current series' numbers are moved by
 
     def warn(self, message: str) -> None:
         """Report a degradation the run goes on with (shown, and kept in the node's record),
@@ -123,11 +125,25 @@ class Context:
     def record_iteration(self, iteration: int, outputs: dict[str, Artifact | None]) -> None:
         """Record a composite stage's intermediate outputs for one iteration (None ports are left
         out): written to ``run.mcap`` and drawn in ``run.rrd`` while the stage goes on, not
-        after the node."""
+        after the node. A series that starts again is numbered on (``_numbered``)."""
         for port, art in outputs.items():
             if art is not None and not isinstance(art, Artifact):
                 raise TypeError(f"iteration {iteration}: output {port!r} is {type(art).__name__}, not an Artifact")
-        self._iteration(self.node, iteration, outputs)
+        self._iteration(self.node, self._numbered(iteration, [p for p, a in outputs.items() if a is not None]), outputs)
+
+    def _numbered(self, iteration: int, ports: list[str]) -> int:
+        """The number an iteration is recorded under: the stage's own, unless one of ``ports`` already
+        holds it (a composite running an iterating sub-stage again, the body model's EM once per
+        exercise, whose iterations would otherwise be merged with the last run's): then that series
+        is numbered on after the last recorded one, in order."""
+        shift = max((self._iteration_shift.get(p, 0) for p in ports), default=0)
+        used = max((self._iteration_next.get(p, 0) for p in ports), default=0)
+        if iteration + shift < used:
+            shift = used - iteration
+        for port in ports:
+            self._iteration_shift[port] = shift
+            self._iteration_next[port] = iteration + shift + 1
+        return iteration + shift
 
     @contextmanager
     def scope(self, label: str) -> Iterator[None]:
