@@ -111,8 +111,15 @@ def em_figures(capture_run: Path, overrides: list[str]) -> dict:
 
 
 def tree_of(rev: str) -> Path:
-    """The sources of ``rev`` (``git archive`` of framework/ and plugins/ under /tmp, made once)."""
-    path = Path(tempfile.gettempdir()) / f"kinehull-base-{rev}"
+    """The sources of ``rev`` (``git archive`` of framework/ and plugins/ under /tmp, made once per
+    commit: a name like HEAD is resolved first, or its cache would outlive the commit it named)."""
+    commit = subprocess.run(
+        ["git", "-C", str(ROOT), "rev-parse", "--verify", f"{rev}^{{commit}}"],
+        check=True,
+        capture_output=True,
+        text=True,
+    ).stdout.strip()
+    path = Path(tempfile.gettempdir()) / f"kinehull-base-{commit}"
     if not path.exists():
         path.mkdir()
         archive = subprocess.run(

@@ -6,6 +6,8 @@ re-labels every CSP under the new part motions (the ``refiner`` slot), until no 
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 from pydantic import Field
 
@@ -165,18 +167,10 @@ class Em(Stage):
             segmentation.check_points(points)
         except ValueError as exc:
             raise StageError(f"the initial segmentation: {exc}") from None
-        aligner = ctx.make_stage("aligner", p.aligner)
-        warm_slot = p.aligner
-        if p.keep_share > 0 and "keep_share" in aligner.Params.model_fields:
-            warm_slot = Slot(plugin=p.aligner.plugin, **{**p.aligner.params, "keep_share": p.keep_share})
-        warm = ctx.make_stage("aligner", warm_slot)
+        aligners = PartAligners.make(ctx, p)
         refiner = ctx.make_stage("refiner", p.refiner)
         seg = segmentation
-        P = len(seg.part_names)
-        changed: list[int] = []  # what the stopping test counts, per iteration
-        relabelled: list[int] = []  # every label change, neither included
-        converged = cycled = False
-        history = [seg]  # the last three iterations' labels, for the 2-cycle test
+        stopping = Stopping(p, max(sum(points.counts()), 1), segmentation)
         swings = [np.zeros(len(lab), np.int64) for lab in seg.labels]  # part changes per CSP
         motions: RigidMotions | None = None
         aligned_warnings: list[str] = []  # the last iteration's alignment warnings
@@ -184,26 +178,13 @@ class Em(Stage):
         try:
             for k in range(p.max_iterations):
                 ctx.progress("EM iterations", k, p.max_iterations)
-                thin = thin_parts(ctx, seg, p.min_points, reference_of(aligner), k, p.min_frames)
-                part_motions = []
+                thin = thin_parts(ctx, seg, p.min_points, reference_of(aligners.plain), k, p.min_frames)
                 # The aligner's warnings concern this iteration's motions, which the next one replaces:
                 # only the last iteration's are given (with a count of the others), not one set per iteration.
                 with ctx.held_warnings() as held:
-                    for q in range(P):
-                        ctx.progress(f"iteration {k}: aligning part {seg.part_names[q]!r}", q, P)
-                        last = None
-                        if motions is not None and k >= p.cold_iterations and "motions" in aligner.inputs:
-                            last = part_motion(motions, q)
-                        part_points = points.subset(part_masks(seg, q))
-                        slot, stage = (
-                            (warm_slot, warm) if last is not None and k >= p.keep_from else (p.aligner, aligner)
-                        )
-                        with ctx.scope(f"part {seg.part_names[q]!r}"):
-                            fitted = align_part(ctx, stage, slot, part_points, sequence, last, ~thin[q], p.repair_deg)
-                        part_motions.append(fitted)
+                    motions = self._align_parts(ctx, aligners, k, points, sequence, seg, motions, thin)
                 superseded += len(aligned_warnings)
                 aligned_warnings = [f"iteration {k}: {w}" for w in held]
-                motions = stack_motions(part_motions, seg.part_names)  # type: ignore[arg-type]
                 out = ctx.run_stage(refiner, points=points, sequence=sequence, motions=motions, segmentation=seg)
                 new, change = out["segmentation"], out["changes"]
                 if not isinstance(new, Segmentation) or not isinstance(change, Metrics):
@@ -232,27 +213,7 @@ class Em(Stage):
                     )
                 ctx.record_iteration(k, {"segmentation": new, "motions": motions, "changes": change})
                 seg = new
-                history = [*history[-2:], seg]
-                key = "labels_changed" if p.count_neither else "parts_changed"
-                changed.append(int(change.scalars[key]))
-                relabelled.append(int(change.scalars["labels_changed"]))
-                total = max(sum(points.counts()), 1)
-                if changed[-1] <= p.tol * total:
-                    converged = True
-                    break
-                back = int(changes(history[0], seg, points).scalars[key]) if len(history) == 3 else None
-                stop = tolerance_stop(changed, back, total, p.cycle_share, p.settle_iterations)
-                if stop is not None:
-                    cycled = True
-                    if stop == "2-cycle":
-                        why = f"only {back} differ from two iterations before (a 2-cycle"
-                    else:
-                        last = ", ".join(map(str, changed[-p.settle_iterations :]))
-                        why = f"the last {p.settle_iterations} iterations changed {last} (a drift"
-                    ctx.warn(
-                        f"EM converged within tolerance, not to a fixed point: {changed[-1]} labels changed in "
-                        f"iteration {k}, and {why}; cycle_share={p.cycle_share})"
-                    )
+                if stopping.stops(ctx, k, seg, change, points):
                     break
         finally:  # on an error too: the last alignments' warnings may explain it
             for w in aligned_warnings:
@@ -262,22 +223,122 @@ class Em(Stage):
                     f"{superseded} alignment warning(s) of earlier iterations not shown: they concern motions a "
                     "later iteration replaced (each iteration's motions are in the run's record)"
                 )
-        ctx.progress("EM iterations", len(changed), p.max_iterations)
-        if not (converged or cycled):
-            ctx.warn(
-                f"EM did not converge in {p.max_iterations} iterations ({changed[-1]} labels changed in the last): "
-                "the segmentation and motions of the last iteration are returned"
-            )
+        ctx.progress("EM iterations", len(stopping.changed), p.max_iterations)
         assert motions is not None
+        return {"segmentation": seg, "motions": motions, "convergence": stopping.convergence(ctx)}
+
+    def _align_parts(
+        self,
+        ctx: Context,
+        aligners: PartAligners,
+        k: int,
+        points: SurfacePoints,
+        sequence: MultiViewSequence,
+        seg: Segmentation,
+        motions: RigidMotions | None,
+        thin: np.ndarray,
+    ) -> RigidMotions:
+        """Iteration ``k``'s motions: every part aligned on its CSPs (``align_part``), from its last
+        motion after the cold iterations, the pose-keeping aligner from ``keep_from``."""
+        p: EmParams = self.params  # type: ignore[assignment]
+        P = len(seg.part_names)
+        fitted = []
+        for q in range(P):
+            ctx.progress(f"iteration {k}: aligning part {seg.part_names[q]!r}", q, P)
+            last = None
+            if motions is not None and k >= p.cold_iterations and "motions" in aligners.plain.inputs:
+                last = part_motion(motions, q)
+            stage, slot = aligners.pick(keeping=last is not None and k >= p.keep_from)
+            with ctx.scope(f"part {seg.part_names[q]!r}"):
+                fitted.append(
+                    align_part(
+                        ctx, stage, slot, points.subset(part_masks(seg, q)), sequence, last, ~thin[q], p.repair_deg
+                    )
+                )
+        return stack_motions(fitted, seg.part_names)
+
+
+@dataclass(frozen=True)
+class PartAligners:
+    """The EM's aligner, and the same with the EM's ``keep_share`` (used from ``keep_from``), each
+    with the slot it was made from (``align_part`` re-makes it for a sub-sequence)."""
+
+    plain: Stage
+    plain_slot: Slot
+    keeping: Stage
+    keeping_slot: Slot
+
+    @classmethod
+    def make(cls, ctx: Context, p: EmParams) -> PartAligners:
+        plain = ctx.make_stage("aligner", p.aligner)
+        slot = p.aligner
+        if p.keep_share > 0 and "keep_share" in plain.Params.model_fields:
+            slot = Slot(plugin=p.aligner.plugin, **{**p.aligner.params, "keep_share": p.keep_share})
+        return cls(plain, p.aligner, ctx.make_stage("aligner", slot), slot)
+
+    def pick(self, keeping: bool) -> tuple[Stage, Slot]:
+        """The pose-keeping aligner and its slot, or the plain one."""
+        return (self.keeping, self.keeping_slot) if keeping else (self.plain, self.plain_slot)
+
+
+class Stopping:
+    """The loop's stopping test, iteration by iteration: converged when at most ``tol`` of the
+    ``total`` CSPs changed (parts, or any label with ``count_neither``), within tolerance on a
+    2-cycle or drift (``tolerance_stop``); the counts for the ``convergence`` output."""
+
+    def __init__(self, p: EmParams, total: int, initial: Segmentation) -> None:
+        self.p, self.total = p, total
+        self.changed: list[int] = []  # what the stopping test counts, per iteration
+        self.relabelled: list[int] = []  # every label change, neither included
+        self.history = [initial]  # the last three labellings, for the 2-cycle test
+        self.converged = self.cycled = False
+
+    def stops(self, ctx: Context, k: int, seg: Segmentation, change: Metrics, points: SurfacePoints) -> bool:
+        """Whether the loop ends after iteration ``k``, whose labels are ``seg`` (``change``: its
+        changes from the last); warns when it stops within tolerance."""
+        p = self.p
+        self.history = [*self.history[-2:], seg]
+        key = "labels_changed" if p.count_neither else "parts_changed"
+        self.changed.append(int(change.scalars[key]))
+        self.relabelled.append(int(change.scalars["labels_changed"]))
+        if self.changed[-1] <= p.tol * self.total:
+            self.converged = True
+            return True
+        back = int(changes(self.history[0], seg, points).scalars[key]) if len(self.history) == 3 else None
+        stop = tolerance_stop(self.changed, back, self.total, p.cycle_share, p.settle_iterations)
+        if stop is None:
+            return False
+        self.cycled = True
+        if stop == "2-cycle":
+            why = f"only {back} differ from two iterations before (a 2-cycle"
+        else:
+            last = ", ".join(map(str, self.changed[-p.settle_iterations :]))
+            why = f"the last {p.settle_iterations} iterations changed {last} (a drift"
+        ctx.warn(
+            f"EM converged within tolerance, not to a fixed point: {self.changed[-1]} labels changed in "
+            f"iteration {k}, and {why}; cycle_share={p.cycle_share})"
+        )
+        return True
+
+    def convergence(self, ctx: Context) -> Metrics:
+        """The ``convergence`` output; warns when the loop ran out of iterations."""
+        changed = self.changed
+        if not (self.converged or self.cycled):
+            ctx.warn(
+                f"EM did not converge in {self.p.max_iterations} iterations ({changed[-1]} labels changed in the "
+                "last): the segmentation and motions of the last iteration are returned"
+            )
         scalars = {
             "iterations": len(changed),
-            "converged": float(converged),
-            "within_tolerance": float(cycled or (converged and changed[-1] > 0)),
+            "converged": float(self.converged),
+            "within_tolerance": float(self.cycled or (self.converged and changed[-1] > 0)),
             "changed_last": changed[-1],
         }
-        arrays = {"changed": np.array(changed, dtype=np.int64), "labels_changed": np.array(relabelled, dtype=np.int64)}
-        convergence = Metrics({"scalars": scalars}, arrays)
-        return {"segmentation": seg, "motions": motions, "convergence": convergence}
+        arrays = {
+            "changed": np.array(changed, dtype=np.int64),
+            "labels_changed": np.array(self.relabelled, dtype=np.int64),
+        }
+        return Metrics({"scalars": scalars}, arrays)
 
 
 def tolerance_stop(changed: list[int], back: int | None, total: int, share: float, settle: int) -> str | None:
