@@ -163,7 +163,8 @@ class _WarningAligner(_StillAligner):
     name = "test-warn"
 
     def run(self, ctx: Context, points: SurfacePoints, sequence: MultiViewSequence, motions=None) -> dict:  # type: ignore[no-untyped-def]
-        ctx.warn(f"alignment probably failed in frame 000001 ({len(points.frames[0]['positions'])} CSPs)")
+        for _ in range(2):  # the same twice (the aligner, then the repair step's re-alignment): given once
+            ctx.warn(f"alignment probably failed in frame 000001 ({len(points.frames[0]['positions'])} CSPs)")
         return super().run(ctx, points, sequence, motions)
 
 

@@ -184,7 +184,8 @@ class Em(Stage):
                 with ctx.held_warnings() as held:
                     motions = self._align_parts(ctx, aligners, k, points, sequence, seg, motions, thin)
                 superseded += len(aligned_warnings)
-                aligned_warnings = [f"iteration {k}: {w}" for w in held]
+                # The aligner and the repair step's re-alignments often say the same of a part: once is enough.
+                aligned_warnings = [f"iteration {k}: {w}" for w in dict.fromkeys(held)]
                 out = ctx.run_stage(refiner, points=points, sequence=sequence, motions=motions, segmentation=seg)
                 new, change = out["segmentation"], out["changes"]
                 if not isinstance(new, Segmentation) or not isinstance(change, Metrics):
