@@ -178,3 +178,12 @@ def test_iteration_numbers_per_port():
             ctx.record_iteration(k, {"segmentation": m, "changes": m})
         ctx.record_iteration(item, {"joints": m, "none": None})
     assert [k for k, _ in recorded] == [0, 1, 2, 0, 3, 4, 5, 1]
+
+
+def test_a_slot_with_params_set_keeps_its_own_others():
+    from kinehull.stage import Slot
+
+    slot = Slot(plugin="temporal-sfs-lm", reference=3, alpha=50)
+    moved = slot.with_params(reference=0, keep_share=0.01)
+    assert moved.plugin == "temporal-sfs-lm" and moved.params == {"reference": 0, "alpha": 50, "keep_share": 0.01}
+    assert slot.params == {"reference": 3, "alpha": 50}  # a new slot: the composite's parameters stay as given

@@ -49,6 +49,11 @@ class Slot(BaseModel):
     def params(self) -> dict[str, Any]:
         return dict(self.model_extra or {})
 
+    def with_params(self, **params: Any) -> Slot:
+        """The same sub-stage with ``params`` set over its own (a composite deciding some of them:
+        a part's rows, a reference frame, the joint's name)."""
+        return Slot(plugin=self.plugin, **{**self.params, **params})
+
 
 @dataclass(frozen=True)
 class Port:

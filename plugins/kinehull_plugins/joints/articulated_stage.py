@@ -155,7 +155,7 @@ class ArticulatedLmJoint(Stage):
         sequence: MultiViewSequence,
     ) -> Joint:
         p: ArticulatedParams = self.params  # type: ignore[assignment]
-        slot = Slot(plugin=p.start.plugin, **{**p.start.params, "parent": p.parent, "child": p.child, "joint": p.joint})
+        slot = p.start.with_params(parent=p.parent, child=p.child, joint=p.joint)
         stage = ctx.make_stage("joints", slot)
         given = {"motions": motions, "points": points, "segmentation": segmentation, "sequence": sequence}
         found: Joints = ctx.run_stage(stage, **{k: v for k, v in given.items() if k in stage.inputs})["joints"]  # type: ignore[assignment]

@@ -172,7 +172,7 @@ class FromExercises(Stage):
         points: SurfacePoints = ctx.run_stage(ctx.make_stage("csp", p.csp), sequence=reference)["points"]  # type: ignore[assignment]
         if len(points) == 1:
             return points
-        aligner = ctx.make_stage("aligner", _with(p.aligner, reference=0))
+        aligner = ctx.make_stage("aligner", p.aligner.with_params(reference=0))
         try:
             motions = ctx.run_stage(aligner, points=points, sequence=reference)["motions"]
         except StageError as exc:
@@ -208,7 +208,7 @@ class FromExercises(Stage):
                     )
                     points, sequence, first = exercise_subset(points, sequence, first, np.flatnonzero(keep))
                 em = ctx.run_stage(em_stage, points=points, sequence=sequence, segmentation=first)
-            solver = ctx.make_stage("joints", _with(p.joints, parent=STILL, child=MOVING, joint=name))
+            solver = ctx.make_stage("joints", p.joints.with_params(parent=STILL, child=MOVING, joint=name))
             given = {"motions": em["motions"], "points": points}
             if "sequence" in solver.inputs:  # a joint refined against the images: them and EM's labels
                 given |= {"segmentation": em["segmentation"], "sequence": sequence}
@@ -287,7 +287,7 @@ class FromExercises(Stage):
         pair_points = SurfacePoints((ref_points.frames[0], still.frames[0]), names, ref_points.camera_names)
         views = InMemoryFrames((reference.frame(0), sequence.frame(k0)))
         pair = MultiViewSequence(reference.rig, list(names), views)
-        aligner = ctx.make_stage("aligner", _with(p.aligner, reference=0))
+        aligner = ctx.make_stage("aligner", p.aligner.with_params(reference=0))
         try:
             motions = ctx.run_stage(aligner, points=pair_points, sequence=pair)["motions"]
         except StageError as exc:
@@ -325,11 +325,6 @@ def merged_into_first(points: SurfacePoints, poses: np.ndarray) -> SurfacePoints
     starts = np.cumsum([0] + [len(f["positions"]) for f in frames[:-1]])
     out["segment_ray"] = np.concatenate([f["segment_ray"] + s for f, s in zip(frames, starts)]).astype(np.int32)
     return SurfacePoints((out,), points.frame_names[:1], points.camera_names)
-
-
-def _with(slot: Slot, **params: object) -> Slot:
-    """``slot`` with ``params`` set (the stage decides them: part rows, joint name, reference frame)."""
-    return Slot(plugin=slot.plugin, **{**slot.params, **params})
 
 
 def _axis(result: ExerciseResult, joint: str, ctx: Context) -> np.ndarray:

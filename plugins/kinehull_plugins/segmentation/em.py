@@ -274,7 +274,7 @@ class PartAligners:
         plain = ctx.make_stage("aligner", p.aligner)
         slot = p.aligner
         if p.keep_share > 0 and "keep_share" in plain.Params.model_fields:
-            slot = Slot(plugin=p.aligner.plugin, **{**p.aligner.params, "keep_share": p.keep_share})
+            slot = p.aligner.with_params(keep_share=p.keep_share)
         return cls(plain, p.aligner, ctx.make_stage("aligner", slot), slot)
 
     def pick(self, keeping: bool) -> tuple[Stage, Slot]:
@@ -384,7 +384,7 @@ def align_part(
         points, sequence = frames_subset(points, sequence, kept.tolist())
         if last is not None:
             last = RigidMotions(last.poses[:, kept], last.part_names, points.frame_names, sub, last.residuals[:, kept])
-        slot = Slot(plugin=slot.plugin, **{**slot.params, "reference": sub})
+        slot = slot.with_params(reference=sub)
         aligner = ctx.make_stage("aligner", slot)
     given = {} if last is None else {"motions": last}
     fitted: RigidMotions = ctx.run_stage(aligner, points=points, sequence=sequence, **given)["motions"]  # type: ignore[assignment]
@@ -437,7 +437,7 @@ def realigner(ctx: Context, aligner: Stage, slot: Slot, reference: int) -> Stage
     """The aligner (made from ``slot``) set to align to frame 0 of a sub-sequence whose frame 0 is
     ``reference``; None when it has no reference frame to move and ``reference`` is not 0."""
     if "reference" in aligner.Params.model_fields:
-        return ctx.make_stage("aligner", Slot(plugin=slot.plugin, **{**slot.params, "reference": 0}))
+        return ctx.make_stage("aligner", slot.with_params(reference=0))
     return aligner if reference == 0 else None
 
 
