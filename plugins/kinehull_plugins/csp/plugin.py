@@ -35,6 +35,14 @@ class FrameExtractor:
 
 
 def _extract_all(ctx: Context, sequence: MultiViewSequence, fn: Callable[..., Any], options: dict) -> SurfacePoints:
+    cameras = sequence.rig.cameras
+    if len({(c.width, c.height) for c in cameras}) > 1:
+        # The extractors take every camera's views as one array (the Pose2Sim demo: 1080 and 1088 wide).
+        sizes = ", ".join(f"{c.name} {c.width}x{c.height}" for c in cameras)
+        raise StageError(
+            f"the cameras' images are not all one size ({sizes}): the CSP extractors need one image size for "
+            "every camera; crop or scale the views to one size first"
+        )
     extractor = FrameExtractor(fn, sequence.rig.cameras, tuple(options.items()))
     names = sequence.frame_names
     per_frame = map_frames(ctx, extractor, len(names), lambda k: (names[k], sequence.frame(k)), "surface points")
