@@ -19,6 +19,7 @@ from kinehull_plugins.segmentation import (
     dominant_split,
     error_thresholds,
     split_by_error,
+    typical_outside_px,
 )
 
 
@@ -137,6 +138,14 @@ def test_mad_thresholds_split_a_bimodal_sample_and_refuse_a_unimodal_one():
         dominant_split([small])
     with pytest.raises(UnimodalError, match="no spread"):
         error_thresholds(np.ones(10))
+
+
+def test_the_typical_silhouette_error_in_pixels():
+    # alpha 100, 4 cameras: an error of 100 * 4 * 3^2 is 3 px outside each silhouette
+    errors = [np.array([0.0, 3600.0, 3600.0]), np.array([3600.0, np.nan])]
+    assert typical_outside_px(errors, 100.0, 4) == pytest.approx(3.0)
+    assert typical_outside_px([np.zeros(5)], 100.0, 4) == 0.0
+    assert np.isnan(typical_outside_px([np.array([np.nan])], 100.0, 4))
 
 
 def test_quantile_thresholds_and_the_band_between():

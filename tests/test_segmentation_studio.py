@@ -3,6 +3,8 @@ studio's per-pixel part labels."""
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 
@@ -10,7 +12,9 @@ from kinehull.artifacts import RigidMotions, Segmentation, SurfacePoints
 from kinehull.pipeline import build_pipeline
 from kinehull.recording.mcap_store import read_run
 from kinehull.runner import RunError, run_pipeline
+from kinehull.stage import Context, StageError
 from kinehull_plugins.segmentation import NEITHER, OTHER, csp_true_labels
+from kinehull_plugins.segmentation.plugin import DominantMotion, DominantMotionParams
 from kinehull_plugins.sources.studio import StudioParams
 from kinehull_plugins.studio.body import PART_NAMES
 from kinehull_plugins.studio.capture import LABEL_BACKGROUND, StudioCapture
@@ -108,8 +112,29 @@ def test_a_given_dominant_motion_is_used_and_runs_are_deterministic(registry, tm
 
 def test_a_rigid_turntable_has_no_second_part(registry, tmp_path):
     raw = pipeline("turntable:5")
-    with pytest.raises(RunError, match="nothing seems to move differently"):
+    with pytest.raises(RunError, match="nothing seems to move differently") as refused:
         run_pipeline(build_pipeline(raw, registry), tmp_path / "run", registry, log=lambda s: None)
+    assert "does not fit" not in str(refused.value)  # the motion fits: nothing else to say
+
+
+def test_a_refusal_says_when_the_dominant_motion_itself_does_not_fit(registry, tmp_path):
+    # A real capture's masks can defeat the whole-body alignment; the refusal's threshold is then
+    # in the units of a failed fit, and the message must say that the fit failed, in pixels.
+    raw = pipeline("turntable:5")
+    del raw["nodes"]["init"]
+    r = run_pipeline(build_pipeline(raw, registry), tmp_path / "run", registry, log=lambda s: None)
+    points, sequence = r.output("csp", "points"), r.output("source", "sequence")
+    F = len(sequence)
+    poses = np.tile(np.eye(4), (1, F, 1, 1))
+    poses[0, :, 0, 3] = 0.3 * np.arange(F)  # each frame 30 cm further than the last
+    wrong = RigidMotions(poses, ("dominant",), tuple(sequence.frame_names), 0, np.full((1, F), np.nan))
+    stage = DominantMotion(DominantMotionParams(min_other_share=1.0))
+    ctx = Context("init", tmp_path, *(lambda *a: None,) * 4)
+    with pytest.raises(StageError, match=r"does not fit the capture: under it the median CSP lands (\d+) px") as e:
+        stage.run(ctx, points=points, sequence=sequence, motions=wrong)
+    px = float(re.search(r"lands (\d+) px", str(e.value)).group(1))
+    # measured: 9 px (160x120), against 0.2 px for no motion at all
+    assert 3 < px < 100 and "rest? But" in str(e.value), e.value
 
 
 def measure() -> None:

@@ -4,7 +4,16 @@ arrays; ``plugin.py`` holds the stage. See docs/segmentation.md.
 """
 
 from .classify import NEITHER, RULES, classify
-from .dominant import DOMINANT, OTHER, Thresholds, UnimodalError, dominant_split, error_thresholds, split_by_error
+from .dominant import (
+    DOMINANT,
+    OTHER,
+    Thresholds,
+    UnimodalError,
+    dominant_split,
+    error_thresholds,
+    split_by_error,
+    typical_outside_px,
+)
 from .point_error import motion_point_errors, part_point_errors, sequence_point_errors
 from .truth import csp_true_labels
 
@@ -23,4 +32,5 @@ __all__ = [
     "part_point_errors",
     "sequence_point_errors",
     "split_by_error",
+    "typical_outside_px",
 ]

@@ -98,3 +98,18 @@ def dominant_split(
             "differently from the whole; is one part really moving against the rest?"
         )
     return labels, th
+
+
+def typical_outside_px(errors_per_frame: list[np.ndarray], alpha: float, n_cameras: int) -> float:
+    """The median CSP's silhouette error (Eq. 2: ``alpha`` times the sum over ``n_cameras`` cameras
+    of its squared distance outside each silhouette, in pixels) as that distance, RMS over the
+    cameras; NaN without a finite error.
+
+    Where the dominant motion fits, most CSPs land inside every silhouette and this is 0 or a
+    fraction of a pixel; tens of pixels mean the motion itself did not fit.
+    """
+    every = np.concatenate([np.asarray(e, dtype=np.float64) for e in errors_per_frame])
+    every = every[np.isfinite(every)]
+    if not len(every):
+        return float("nan")
+    return float(np.sqrt(max(float(np.median(every)), 0.0) / (alpha * n_cameras)))

@@ -11,13 +11,17 @@ from kinehull.artifacts import MultiViewSequence, RigidMotions, Segmentation, Su
 from kinehull.stage import Context, Params, Port, Stage, StageError
 from kinehull_plugins.aligner.align import AlignOptions
 from kinehull_plugins.aligner.csp_set import CSPSet
-from kinehull_plugins.aligner.error_model import ErrorOptions
+from kinehull_plugins.aligner.error_model import DEFAULT_ERROR, ErrorOptions
 from kinehull_plugins.aligner.frames import FrameImages
 from kinehull_plugins.aligner.sequence import align_sequence
 from kinehull_plugins.segmentation.inputs import describe_capture, sequence_inputs
 
-from .dominant import dominant_split
+from .dominant import dominant_split, typical_outside_px
 from .point_error import sequence_point_errors
+
+#: The median CSP this many pixels outside the silhouettes under the dominant motion: it did not fit
+#: (the studio's captures: 0, most CSPs land inside every silhouette).
+MISFIT_PX = 2.0
 
 
 class DominantMotionParams(Params):
@@ -73,12 +77,29 @@ class DominantMotion(Stage):
         try:
             labels, _ = dominant_split(errors, p.method, p.k_dominant, p.k_other, p.min_other_share)
         except ValueError as exc:
-            raise StageError(f"{describe_capture(sequence)}: {exc}") from None
+            hint = self._misfit(p, errors, sequence)
+            end = "." if hint and not str(exc).endswith(("?", ".")) else ""
+            raise StageError(f"{describe_capture(sequence)}: {exc}{end}{hint}") from None
         seg = Segmentation.for_points(points, labels, p.part_names)
         dominant = RigidMotions(
             motions.poses[:1], (p.part_names[0],), motions.frame_names, motions.reference_frame, motions.residuals[:1]
         )
         return {"segmentation": seg, "motions": dominant}
+
+    @staticmethod
+    def _misfit(p: DominantMotionParams, errors: list[np.ndarray], sequence: MultiViewSequence) -> str:
+        """What to add to a refusal when the dominant motion itself does not fit: a refusal's
+        threshold is then in the error units of a failed alignment, which say nothing to a user."""
+        if p.score != "silhouette":
+            return ""
+        px = typical_outside_px(errors, DEFAULT_ERROR.alpha, len(sequence.rig.cameras))
+        if not px > MISFIT_PX:
+            return ""
+        return (
+            f" But the dominant motion does not fit the capture: under it the median CSP lands {px:.0f} px "
+            f"outside the other frames' silhouettes (RMS over the cameras; where it fits, under {MISFIT_PX:g} px). "
+            "Check that the silhouettes show one subject that moves rigidly for the most part, and the calibration."
+        )
 
     @staticmethod
     def _dominant_motion(
