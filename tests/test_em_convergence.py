@@ -92,25 +92,15 @@ def test_keep_share_keeps_a_given_pose_that_the_fit_hardly_improves():
 def test_a_part_too_thin_in_a_frame_is_aligned_without_it_and_its_pose_there_predicted(registry, tmp_path):
     """A rigid turntable (6 frames, 160x120) as one part: with frame 3 left out, its pose is the
     one its neighbours predict, within a degree of the truth; the other frames as aligned."""
-    from kinehull.artifacts import GroundTruth, MultiViewSequence, SurfacePoints
-    from kinehull.pipeline import build_pipeline
-    from kinehull.runner import run_pipeline
+    from studio_csps import studio_csps
+
     from kinehull.stage import Slot
     from kinehull_plugins.evaluation import motion_errors
     from kinehull_plugins.segmentation.em import align_part
     from kinehull_plugins.studio.truth import StudioTruth
 
     source = {"motion": "turntable:6", "frames": 6, "width": 160, "height": 120, "light": "none"}
-    raw = {
-        "nodes": {
-            "source": {"kind": "source", "plugin": "studio", "params": source},
-            "csp": {"kind": "csp", "plugin": "bounding-edge", "inputs": {"sequence": "source.sequence"}},
-        }
-    }
-    r = run_pipeline(build_pipeline(raw, registry), tmp_path / "run", registry, log=lambda s: None)
-    points, sequence, gt = r.output("csp", "points"), r.output("source", "sequence"), r.output("source", "ground_truth")
-    assert isinstance(points, SurfacePoints) and isinstance(sequence, MultiViewSequence)
-    assert isinstance(gt, GroundTruth)
+    points, sequence, gt = studio_csps(registry, tmp_path / "run", source)
     true = StudioTruth.from_artifact(gt).relative_motions("torso", 0)
 
     def make(kind: str, slot: Slot):  # type: ignore[no-untyped-def]

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from studio_csps import studio_csps
 from test_segmentation_studio import SOURCE, pipeline, scores
 
 from kinehull.artifacts import GroundTruth, MultiViewSequence, RigidMotions, Segmentation, SurfacePoints
@@ -15,8 +16,16 @@ from kinehull.registry import Registry
 from kinehull.runner import run_pipeline
 from kinehull.stage import Context
 from kinehull_plugins.csp.contours import contour_neighbours
+from kinehull_plugins.evaluation.articulated import part_map, segmentation_scores
+from kinehull_plugins.evaluation.articulated_plugin import true_csp_parts
 from kinehull_plugins.segmentation import NEITHER
-from kinehull_plugins.segmentation.refiner import ScrTcr, ScrTcrParams, direction_labels, frame_inputs
+from kinehull_plugins.segmentation.refiner import (
+    ScrTcr,
+    ScrTcrParams,
+    direction_labels,
+    frame_inputs,
+    partner_frames,
+)
 from kinehull_plugins.segmentation.rules import apply_rules, contour_window, spatial_coherency, temporal_consistency
 from kinehull_plugins.studio.truth import StudioTruth
 
@@ -172,6 +181,40 @@ def test_the_rules_raise_accuracy_on_the_shoulder_exercise(registry, tmp_path):
     )["segmentation"]
     w = scores(MOTION, points, wide)
     assert w["right"] >= 0.99 and w["neither"] < s["both"]["neither"] - 0.02 and w["recall"] > s["both"]["recall"], w
+
+
+def test_partner_frames_leave_out_a_side_where_the_parts_never_turn_apart():
+    angles = np.radians([0, 10, 25, 35, 35, 35])  # the limb turns, then pauses
+    poses = np.tile(np.eye(4), (2, len(angles), 1, 1))
+    poses[1, :, 0, 0] = poses[1, :, 1, 1] = np.cos(angles)
+    poses[1, :, 0, 1], poses[1, :, 1, 0] = -np.sin(angles), np.sin(angles)
+    both = partner_frames(poses, 20)
+    assert both == [[2], [3, 0], [3, 0], [4, 1], [5, 1], [1]]  # a side short of 20 deg: its frame of most
+    assert partner_frames(poses, 20, drop_still_sides=True) == [[2], [3], [0], [1], [1], [1]]
+    # a frame where neither side moves enough keeps both (nothing better to go on)
+    assert partner_frames(poses, 100, drop_still_sides=True) == partner_frames(poses, 100)
+    assert partner_frames(poses, 0, drop_still_sides=True) == [[1], [2, 0], [3, 1], [4, 2], [5, 3], [4]]
+
+
+def test_dropping_still_sides_halves_neither_on_a_knee_that_pauses(registry, tmp_path):
+    # The knee's swing turns near the capture's end: frames 12-18 have no later frame 20 degrees
+    # apart, and with both sides TCR makes most of their CSPs N. Measured (true motions, 160x120):
+    # N 22.3 -> 11.4 %, right 99.84 -> 99.50 %, the shank's recall 58 -> 71 %.
+    source = {"motion": "exercise:left_knee", "frames": 20, "width": 160, "height": 120, "seed": 1}
+    points, sequence, gt = studio_csps(registry, tmp_path / "run", source)
+    truth = StudioTruth.from_artifact(gt)
+    poses = np.stack([truth.relative_motions(p, 0) for p in ("torso", "left_lower_leg")])
+    motions = RigidMotions(poses, ("rest", "shank"), tuple(sequence.frame_names), 0, np.full(poses.shape[:2], np.nan))
+    assert partner_frames(poses, 20) != partner_frames(poses, 20, drop_still_sides=True)
+    true = true_csp_parts(gt, points)
+    parts = part_map(motions.part_names, [("left_knee", 0, 1)])
+    out = {}
+    for drop in (False, True):
+        params = ScrTcrParams(min_relative_deg=20, spatial_window=3, spatial_agree=4, drop_still_sides=drop)
+        seg = ScrTcr(params).run(context(tmp_path), points=points, sequence=sequence, motions=motions)["segmentation"]
+        out[drop] = segmentation_scores(seg.labels, true, parts, 2)
+    assert out[True].neither < out[False].neither - 0.05, out
+    assert out[True].right >= 0.99 and out[True].recall[1] > out[False].recall[1] + 0.05, out
 
 
 def measure() -> None:

@@ -39,24 +39,30 @@ def relative_rotation_deg(poses: np.ndarray) -> np.ndarray:
     return out
 
 
-def partner_frames(poses: np.ndarray, min_relative_deg: float = 0.0) -> list[list[int]]:
+def partner_frames(poses: np.ndarray, min_relative_deg: float = 0.0, drop_still_sides: bool = False) -> list[list[int]]:
     """Per frame t, the frames its CSPs are classified against: after t, then before t (the end
     frames: one of these), each the nearest frame in that direction whose relative part rotation
     from t reaches ``min_relative_deg``, or the one of most relative rotation when none does.
 
     0 gives the neighbours t+1 and t-1 (the paper's rule). A limb that turns slowly moves too little
     between neighbours for Eq. 7 to tell it from the body: a farther frame, where it has turned
-    further, decides it. poses (P, F, 4, 4).
+    further, decides it. ``drop_still_sides``: a side where no frame reaches ``min_relative_deg``
+    is left out when the other side has one; the parts hardly move apart there, so Eq. 7 leaves
+    most CSPs N on that side, and TCR would make them N on both (a limb that pauses near the end
+    of its swing: frames 17-18 of a noisy knee exercise, 50-60 % N). poses (P, F, 4, 4).
     """
     F = poses.shape[1]
     rel = relative_rotation_deg(poses) if min_relative_deg > 0 else np.zeros((F, F))
     out = []
     for t in range(F):
-        pick = []
+        pick, moved = [], []
         for side in (np.arange(t + 1, F), np.arange(t - 1, -1, -1)):
             if len(side):
                 enough = np.flatnonzero(rel[t, side] >= min_relative_deg)
                 pick.append(int(side[enough[0]] if len(enough) else side[np.argmax(rel[t, side])]))
+                moved.append(len(enough) > 0)
+        if drop_still_sides and any(moved):
+            pick = [s for s, m in zip(pick, moved) if m]
         out.append(pick)
     return out
 
@@ -68,9 +74,11 @@ def direction_labels(
     tau: float,
     rule: str = "margin",
     min_relative_deg: float = 0.0,
+    drop_still_sides: bool = False,
 ) -> list[list[np.ndarray]]:
     """Per frame t, Eq. 7's (N_t,) labels of its CSPs under the part motions to a later, then to an
-    earlier frame (``partner_frames``; by default t+1 and t-1; the end frames: one of them).
+    earlier frame (``partner_frames``; by default t+1 and t-1; the end frames, and with
+    ``drop_still_sides`` a frame with one still side: one of them).
 
     poses: (P, F, 4, 4), ``X_t = poses[p, t] X_ref``; part p moves frame t's CSPs into frame s by
     ``poses[p, s] poses[p, t]^-1``.
@@ -79,7 +87,7 @@ def direction_labels(
     if F < 2:
         raise ValueError("labels from the neighbouring frames need at least two frames")
     out = []
-    for t, partners in enumerate(partner_frames(poses, min_relative_deg)):
+    for t, partners in enumerate(partner_frames(poses, min_relative_deg, drop_still_sides)):
         labs = []
         for s in partners:
             M = np.stack([P[s] @ invert(P[t]) for P in poses])
@@ -106,6 +114,13 @@ class ScrTcrParams(Params):
     temporal: bool = Field(True, description="temporal consistency rule: the motions to t-1 and t+1 agree")
     min_relative_deg: float = Field(
         10.0, ge=0, description="classify against the nearest frames where the parts turned this much apart (0: t±1)"
+    )
+    # On the noisy joint-pipeline runs: N 12.2-19.6 -> 9.7-14.0 %, right within 0.3 points, the joints
+    # as before (docs/segmentation.md).
+    drop_still_sides: bool = Field(
+        True,
+        description="TCR: a frame whose later or earlier frames never turn min_relative_deg apart is labelled "
+        "from the other side alone, as an end frame is",
     )
 
 
@@ -150,7 +165,9 @@ class ScrTcr(Stage):
         if p.rule == "ratio" and not 0 < p.tau < 1:
             raise StageError(f"the ratio rule needs 0 < tau < 1, got {p.tau}")
         csps, frames = frame_inputs(points, sequence)
-        directions = direction_labels(csps, frames, motions.poses, p.tau, p.rule, p.min_relative_deg)
+        directions = direction_labels(
+            csps, frames, motions.poses, p.tau, p.rule, p.min_relative_deg, p.drop_still_sides
+        )
         labels = [
             apply_rules(
                 d,
