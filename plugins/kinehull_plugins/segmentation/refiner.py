@@ -47,9 +47,10 @@ def partner_frames(poses: np.ndarray, min_relative_deg: float = 0.0, drop_still_
     0 gives the neighbours t+1 and t-1 (the paper's rule). A limb that turns slowly moves too little
     between neighbours for Eq. 7 to tell it from the body: a farther frame, where it has turned
     further, decides it. ``drop_still_sides``: a side where no frame reaches ``min_relative_deg``
-    is left out when the other side has one; the parts hardly move apart there, so Eq. 7 leaves
-    most CSPs N on that side, and TCR would make them N on both (a limb that pauses near the end
-    of its swing: frames 17-18 of a noisy knee exercise, 50-60 % N). poses (P, F, 4, 4).
+    is left out when the other side has one; the parts hardly move apart there, so Eq. 7 decides
+    that side's labels on a few pixels or not at all, and TCR turns each disagreement into N (a
+    limb that pauses near the end of its swing: frames 17-18 of a noisy knee exercise, 50-60 % N).
+    poses (P, F, 4, 4).
     """
     F = poses.shape[1]
     rel = relative_rotation_deg(poses) if min_relative_deg > 0 else np.zeros((F, F))
@@ -115,8 +116,9 @@ class ScrTcrParams(Params):
     min_relative_deg: float = Field(
         10.0, ge=0, description="classify against the nearest frames where the parts turned this much apart (0: t±1)"
     )
-    # On the noisy joint-pipeline runs: N 12.2-19.6 -> 9.7-14.0 %, right within 0.3 points, the joints
-    # as before (docs/segmentation.md).
+    # On the 18 joint-pipeline runs: noisy N 12.2-19.6 -> 9.7-14.0 %, right within 0.3 points, the
+    # joints within the targets; the noisy body model's right shoulder, whose arm twist its capture
+    # does not show, moved to another basin (1.8 -> 18.8 mm; docs/segmentation.md, em_convergence.md).
     drop_still_sides: bool = Field(
         True,
         description="TCR: a frame whose later or earlier frames never turn min_relative_deg apart is labelled "
