@@ -197,9 +197,10 @@ def test_partner_frames_leave_out_a_side_where_the_parts_never_turn_apart():
 
 
 def test_dropping_still_sides_halves_neither_on_a_knee_that_pauses(registry, tmp_path):
-    # The knee's swing turns near the capture's end: frames 12-18 have no later frame 20 degrees
-    # apart, and with both sides TCR makes most of their CSPs N. Measured (true motions, 160x120):
-    # N 22.3 -> 11.4 %, right 99.84 -> 99.50 %, the shank's recall 58 -> 71 %.
+    # The knee's swing turns near the capture's end: frames 12, 13 and 15-18 have no later frame 20
+    # degrees apart (frames 1-3 no earlier one), and with both sides TCR makes many of their CSPs N.
+    # Measured (true motions, 160x120): N 22.3 -> 11.4 %, right 99.84 -> 99.50 %, the shank's
+    # recall 58 -> 71 %.
     source = {"motion": "exercise:left_knee", "frames": 20, "width": 160, "height": 120, "seed": 1}
     points, sequence, gt = studio_csps(registry, tmp_path / "run", source)
     truth = StudioTruth.from_artifact(gt)
