@@ -62,13 +62,7 @@ def em_outcome(timing: Metrics) -> str:
     s = timing.scalars
     if not s.get("em_iterations"):
         return f"{timing.meta['exercise']} (no EM)"
-    how = (
-        "FP"
-        if s.get("em_converged") and not s.get("em_within_tolerance")
-        else "2c"
-        if s.get("em_within_tolerance")
-        else "-"
-    )
+    how = "2c" if s.get("em_within_tolerance") else "FP" if s.get("em_converged") else "-"
     changed = timing.arrays.get("em_changed", np.zeros(0, dtype=np.int64)).tolist()
     return f"{timing.meta['exercise']} {int(s['em_iterations'])} {how} {changed}"
 

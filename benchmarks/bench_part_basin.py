@@ -18,8 +18,8 @@ import argparse
 import numpy as np
 
 import kinehull
-from kinehull.geometry.rigid import rotation_angle_deg
 from kinehull_plugins.aligner.error_model import ErrorOptions
+from kinehull_plugins.evaluation import motion_errors
 from kinehull_plugins.evaluation.articulated_plugin import true_csp_parts
 from kinehull_plugins.evaluation.plugin import studio_truth
 from kinehull_plugins.segmentation.inputs import frame_inputs
@@ -47,7 +47,7 @@ def main() -> None:
         f"on it; {int(on_limb.sum())} on it in all"
     )
     sets = {"labelled": np.flatnonzero(labelled), "labelled and on it": np.flatnonzero(labelled & on_limb)}
-    rot = rotation_angle_deg(np.swapaxes(est[:, :3, :3], 1, 2) @ true[:, :3, :3])
+    rot, _ = motion_errors(est, true)
     print("frame  rot err deg  " + "  ".join(f"{n}: true/EM full, sil" for n in sets))
     for t in range(len(frames)):
         if t == ref:

@@ -207,7 +207,8 @@ def test_a_csp_swinging_between_the_parts_ends_neither_and_the_loop_at_a_fixed_p
     def em(**params: object) -> tuple[dict, Context]:
         ctx = Context("em", tmp_path, lambda f, xs: [f(x) for x in xs], lambda *a: None, lambda *a: None, make)
         slots = {"aligner": Slot(plugin="test-still"), "refiner": Slot(plugin="test-swing"), "min_points": 3}
-        slots |= {k: params.pop(k) for k in ("aligner",) if k in params}
+        if "aligner" in params:
+            slots["aligner"] = params.pop("aligner")
         stage = Em(EmParams(**slots, repair_deg=0, **params))  # type: ignore[arg-type]
         return stage.run(ctx, points=points, sequence=sequence, segmentation=first), ctx
 

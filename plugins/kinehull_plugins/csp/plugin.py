@@ -43,7 +43,7 @@ def _extract_all(ctx: Context, sequence: MultiViewSequence, fn: Callable[..., An
             f"the cameras' images are not all one size ({sizes}): the CSP extractors need one image size for "
             "every camera; crop or scale the views to one size first"
         )
-    extractor = FrameExtractor(fn, sequence.rig.cameras, tuple(options.items()))
+    extractor = FrameExtractor(fn, cameras, tuple(options.items()))
     names = sequence.frame_names
     per_frame = map_frames(ctx, extractor, len(names), lambda k: (names[k], sequence.frame(k)), "surface points")
     for name, pts in zip(sequence.frame_names, per_frame):

@@ -187,31 +187,12 @@ class Em(Stage):
                 # The aligner and the repair step's re-alignments often say the same of a part: once is enough.
                 aligned_warnings = [f"iteration {k}: {w}" for w in dict.fromkeys(held)]
                 out = ctx.run_stage(refiner, points=points, sequence=sequence, motions=motions, segmentation=seg)
-                new, change = out["segmentation"], out["changes"]
-                if not isinstance(new, Segmentation) or not isinstance(change, Metrics):
+                relabelled, change = out["segmentation"], out["changes"]
+                if not isinstance(relabelled, Segmentation) or not isinstance(change, Metrics):
                     raise StageError(f"refiner {p.refiner.plugin!r} returned no segmentation or no changes")
-                if p.max_part_changes > 0:
-                    swings = [n + part_changed(a, b) for n, a, b in zip(swings, seg.labels, new.labels)]
-                    undecided = [n >= p.max_part_changes for n in swings]
-                    new = Segmentation.for_points(
-                        points, [np.where(u, NEITHER, lab) for u, lab in zip(undecided, new.labels)], new.part_names
-                    )
+                new, swings = self._settled(ctx, k, seg, relabelled, swings, points)
+                if new is not relabelled:  # the refiner counted its own labels' changes
                     change = changes(seg, new, points)
-                kept = thin_frames(new, p.min_points)
-                if len(kept):
-                    # A frame the new labels leave without a part would end the loop: the part's motion
-                    # there was wrong (a failed alignment), so that frame's last labels stay for the next.
-                    new = Segmentation.for_points(
-                        points,
-                        [seg.labels[t] if t in kept else lab for t, lab in enumerate(new.labels)],
-                        new.part_names,
-                    )
-                    change = changes(seg, new, points)
-                    frames = ", ".join(seg.frame_names[t] for t in kept[:8])
-                    ctx.warn(
-                        f"iteration {k}: frame(s) {frames} keep their last labels: the new ones leave a part with "
-                        f"fewer than {p.min_points} CSPs"
-                    )
                 ctx.record_iteration(k, {"segmentation": new, "motions": motions, "changes": change})
                 seg = new
                 if stopping.stops(ctx, k, seg, change, points):
@@ -227,6 +208,40 @@ class Em(Stage):
         ctx.progress("EM iterations", len(stopping.changed), p.max_iterations)
         assert motions is not None
         return {"segmentation": seg, "motions": motions, "convergence": stopping.convergence(ctx)}
+
+    def _settled(
+        self,
+        ctx: Context,
+        k: int,
+        seg: Segmentation,
+        new: Segmentation,
+        swings: list[np.ndarray],
+        points: SurfacePoints,
+    ) -> tuple[Segmentation, list[np.ndarray]]:
+        """Iteration ``k``'s labels ``new`` (the refiner's, from ``seg``) after the EM's own two rules,
+        and the part changes per CSP so far (``swings``, per frame (N_t,)): a CSP that has changed
+        part ``max_part_changes`` times is neither, and a frame the new labels leave with a part
+        thinner than ``min_points`` keeps its last labels. ``new`` itself when neither rule acts."""
+        p: EmParams = self.params  # type: ignore[assignment]
+        labels = list(new.labels)
+        if p.max_part_changes > 0:
+            swings = [n + part_changed(a, b) for n, a, b in zip(swings, seg.labels, labels)]
+            undecided = [n >= p.max_part_changes for n in swings]
+            if any(u.any() for u in undecided):
+                labels = [np.where(u, NEITHER, lab) for u, lab in zip(undecided, labels)]
+                new = Segmentation.for_points(points, labels, new.part_names)
+        kept = thin_frames(new, p.min_points)
+        if len(kept):
+            # A frame the new labels leave without a part would end the loop: the part's motion
+            # there was wrong (a failed alignment), so that frame's last labels stay for the next.
+            labels = [seg.labels[t] if t in kept else lab for t, lab in enumerate(labels)]
+            new = Segmentation.for_points(points, labels, new.part_names)
+            frames = ", ".join(seg.frame_names[t] for t in kept[:8])
+            ctx.warn(
+                f"iteration {k}: frame(s) {frames} keep their last labels: the new ones leave a part with "
+                f"fewer than {p.min_points} CSPs"
+            )
+        return new, swings
 
     def _align_parts(
         self,
