@@ -74,12 +74,10 @@ def direction_labels(
     poses: np.ndarray,
     tau: float,
     rule: str = "margin",
-    min_relative_deg: float = 0.0,
-    drop_still_sides: bool = False,
+    partners: list[list[int]] | None = None,
 ) -> list[list[np.ndarray]]:
-    """Per frame t, Eq. 7's (N_t,) labels of its CSPs under the part motions to a later, then to an
-    earlier frame (``partner_frames``; by default t+1 and t-1; the end frames, and with
-    ``drop_still_sides`` a frame with one still side: one of them).
+    """Per frame t, Eq. 7's (N_t,) labels of its CSPs under the part motions to each of its
+    ``partners[t]`` frames (``partner_frames``; by default t+1 and t-1, the end frames one of them).
 
     poses: (P, F, 4, 4), ``X_t = poses[p, t] X_ref``; part p moves frame t's CSPs into frame s by
     ``poses[p, s] poses[p, t]^-1``.
@@ -88,9 +86,9 @@ def direction_labels(
     if F < 2:
         raise ValueError("labels from the neighbouring frames need at least two frames")
     out = []
-    for t, partners in enumerate(partner_frames(poses, min_relative_deg, drop_still_sides)):
+    for t, partners_t in enumerate(partner_frames(poses) if partners is None else partners):
         labs = []
-        for s in partners:
+        for s in partners_t:
             M = np.stack([P[s] @ invert(P[t]) for P in poses])
             labs.append(classify(part_point_errors(csps[t], frames[t], frames[s], M), tau, rule))
         out.append(labs)
@@ -167,9 +165,8 @@ class ScrTcr(Stage):
         if p.rule == "ratio" and not 0 < p.tau < 1:
             raise StageError(f"the ratio rule needs 0 < tau < 1, got {p.tau}")
         csps, frames = frame_inputs(points, sequence)
-        directions = direction_labels(
-            csps, frames, motions.poses, p.tau, p.rule, p.min_relative_deg, p.drop_still_sides
-        )
+        partners = partner_frames(motions.poses, p.min_relative_deg, p.drop_still_sides)
+        directions = direction_labels(csps, frames, motions.poses, p.tau, p.rule, partners)
         labels = [
             apply_rules(
                 d,
