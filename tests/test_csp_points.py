@@ -131,6 +131,6 @@ def test_cameras_of_different_image_sizes_are_refused_by_name(tmp_path):
     seq = ToySource(ToySourceParams(frames=1)).run(ctx)["sequence"]
     first, *rest = seq.rig.cameras
     narrow = dataclasses.replace(first, width=first.width - 8)
-    mixed = MultiViewSequence(CameraRig((narrow, *rest)), list(seq.frame_names), seq._loader)
+    mixed = MultiViewSequence(CameraRig((narrow, *rest)), list(seq.frame_names), seq.loader)
     with pytest.raises(StageError, match=rf"not all one size \({narrow.name} {narrow.width}x{narrow.height}, "):
         BoundingEdgeCsp(BoundingEdgeParams()).run(ctx, sequence=mixed)
