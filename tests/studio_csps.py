@@ -10,13 +10,20 @@ from kinehull.registry import Registry
 from kinehull.runner import run_pipeline
 
 
-def studio_csps(registry: Registry, out: Path, source: dict) -> tuple[SurfacePoints, MultiViewSequence, GroundTruth]:
-    """The bounding-edge CSPs of the studio capture ``source`` (the studio source's params), its
-    sequence and its ground truth, from a run written to ``out``."""
+def studio_csps(
+    registry: Registry, out: Path, source: dict, csp: dict | None = None
+) -> tuple[SurfacePoints, MultiViewSequence, GroundTruth]:
+    """The bounding-edge CSPs (``csp``: that stage's params) of the studio capture ``source`` (the
+    studio source's params), its sequence and its ground truth, from a run written to ``out``."""
     raw = {
         "nodes": {
             "source": {"kind": "source", "plugin": "studio", "params": source},
-            "csp": {"kind": "csp", "plugin": "bounding-edge", "inputs": {"sequence": "source.sequence"}},
+            "csp": {
+                "kind": "csp",
+                "plugin": "bounding-edge",
+                "inputs": {"sequence": "source.sequence"},
+                "params": csp or {},
+            },
         }
     }
     r = run_pipeline(build_pipeline(raw, registry), out, registry, log=lambda s: None)

@@ -62,6 +62,31 @@ class BoundingEdgeParams(Params):
     )
     n_tests: int = Field(8, ge=1, description="points tested along the segment to a camera for visibility")
     outside_keeps: bool = Field(False, description="a ray leaving another camera's image is not cut by it")
+    max_colour_rms: float = Field(
+        0.0,
+        ge=0,
+        description="keep only CSPs that two or more cameras see with colours within this of their mean (RMS RGB "
+        "distance, grey levels; 0: keep all)",
+    )
+
+
+#: ``max_colour_rms`` removes a minority of outliers; where it would drop more than this share of a
+#: capture's CSPs, the cameras' colours disagree everywhere (colour balance, images too small to
+#: compare colours at: 96x72 with 4 cameras loses three quarters), and it keeps them all instead.
+MOST_DROPPED = 0.5
+
+
+def consistent_colours(points: SurfacePoints, max_rms: float) -> tuple[SurfacePoints, float]:
+    """The CSPs whose colour variance is at most ``max_rms`` squared (grey levels), and the share
+    dropped. A CSP one camera sees (variance inf) goes too: no second view confirms its colour.
+
+    Why: under silhouette noise many bounding edges miss the surface (a ray through a boundary pixel
+    that bulges out passes beside the object, kept by the other silhouettes that bulge too); their
+    least-variance point still mixes background and far-apart texture, and its colour misleads every
+    colour error that reads it (docs/csp.md, *Colour-consistent CSPs*)."""
+    keep = [~(f["variance"] > max_rms**2) for f in points.frames]
+    total = sum(len(k) for k in keep)
+    return points.subset(keep), 1.0 - sum(int(k.sum()) for k in keep) / max(total, 1)
 
 
 class BoundingEdgeCsp(Stage):
@@ -74,7 +99,19 @@ class BoundingEdgeCsp(Stage):
     outputs = {"points": Port(SurfacePoints, "CSPs and bounding edges of every frame")}
 
     def run(self, ctx: Context, sequence: MultiViewSequence) -> dict:
-        return {"points": _extract_all(ctx, sequence, extract_csps, self.params.model_dump())}
+        options = self.params.model_dump(exclude={"max_colour_rms"})
+        points = _extract_all(ctx, sequence, extract_csps, options)
+        rms = self.params.max_colour_rms
+        if rms > 0:
+            kept, dropped = consistent_colours(points, rms)
+            if dropped <= MOST_DROPPED:
+                return {"points": kept}
+            ctx.warn(
+                f"max_colour_rms = {rms:g} would drop {100 * dropped:.0f} % of the CSPs (their cameras' colours "
+                "differ by more than that, or one camera sees them), so all are kept: check the cameras' colour "
+                "balance, or raise max_colour_rms (images this small may not allow comparing colours)"
+            )
+        return {"points": points}
 
 
 class VoxelSurfaceParams(Params):
