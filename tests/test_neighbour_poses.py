@@ -1,5 +1,6 @@
 """The EM's repair step: a frame's pose as its neighbours predict it (segmentation/neighbour_poses.py),
-and the re-alignment from it that keeps the better fit (``segmentation.em.repair_part``)."""
+and the re-alignment from it that keeps the better fit (``segmentation.em.repair_part``); and a cold
+iteration's fit checked against the last iteration's motions the same way (``em.better_of``)."""
 
 from __future__ import annotations
 
@@ -11,7 +12,7 @@ from scipy.spatial.transform import Rotation
 from kinehull.artifacts import CameraRig, FrameViews, InMemoryFrames, MultiViewSequence, RigidMotions, SurfacePoints
 from kinehull.geometry.rigid import rotation_angle_deg, to_matrix
 from kinehull.stage import Context, Params, Port, Slot, Stage
-from kinehull_plugins.segmentation.em import repair_part
+from kinehull_plugins.segmentation.em import better_of, repair_part
 from kinehull_plugins.segmentation.neighbour_poses import neighbour_poses, pose_gaps
 from kinehull_plugins.studio.rig import ring_rig
 
@@ -67,16 +68,9 @@ class FakeAligner(Stage):
         return {"motions": RigidMotions(poses[None], ("part",), tuple(names), 0, res)}
 
 
-def test_repair_realigns_the_frame_its_neighbours_contradict_and_keeps_the_better_fit():
-    F, pivot = 7, np.array([1.0, 0.5, 1.2])
-    truth = turning(F, 30.0, pivot)
-    names = tuple(f"{t:06d}" for t in range(F))
-    FakeAligner.truth, FakeAligner.calls = dict(zip(names, truth)), []
-    fitted = truth.copy()
-    fitted[3] = turning(5, 60.0, pivot)[4]  # 90 degrees off its truth: a wrong basin
-    residuals = np.ones((1, F))
-    residuals[0, 3] = 10.0
-    motions = RigidMotions(fitted[None], ("part",), names, 0, residuals)
+def fake_capture(names: tuple[str, ...]) -> tuple[SurfacePoints, MultiViewSequence, Context]:
+    """A one-camera capture of four CSPs for the fake aligner, which reads none of it, and the EM's
+    context making fake aligners."""
     frame = {
         "positions": np.tile([1.1, 0.5, 1.1], (4, 1)),
         "colors": np.zeros((4, 3), np.float32),
@@ -92,12 +86,60 @@ def test_repair_realigns_the_frame_its_neighbours_contradict_and_keeps_the_bette
     views = FrameViews((np.zeros((4, 4, 3), np.uint8),), (np.zeros((4, 4), bool),))
     rig = CameraRig(tuple(ring_rig(1, 4, 4)))
     sequence = MultiViewSequence(rig, list(names), InMemoryFrames(tuple(views for _ in names)))
-    aligner = FakeAligner(FakeParams())
     ctx = Context(
         "em", Path("."), None, lambda *a: None, None, lambda kind, slot: FakeAligner(FakeParams(**slot.params))
     )  # type: ignore[arg-type]
+    return points, sequence, ctx
+
+
+def test_repair_realigns_the_frame_its_neighbours_contradict_and_keeps_the_better_fit():
+    F, pivot = 7, np.array([1.0, 0.5, 1.2])
+    truth = turning(F, 30.0, pivot)
+    names = tuple(f"{t:06d}" for t in range(F))
+    FakeAligner.truth, FakeAligner.calls = dict(zip(names, truth)), []
+    fitted = truth.copy()
+    fitted[3] = turning(5, 60.0, pivot)[4]  # 90 degrees off its truth: a wrong basin
+    residuals = np.ones((1, F))
+    residuals[0, 3] = 10.0
+    motions = RigidMotions(fitted[None], ("part",), names, 0, residuals)
+    points, sequence, ctx = fake_capture(names)
+    aligner = FakeAligner(FakeParams())
     out = repair_part(ctx, aligner, Slot(plugin="fake"), motions, points, sequence, 3.0)
     np.testing.assert_allclose(out.poses[0], truth, atol=1e-12)
     assert out.residuals[0].tolist() == [1.0] * F
     # the wrong frame and its two neighbours (whose predictions it spoiled) were retried, nothing else
     assert FakeAligner.calls[0] == ["000000", "000002", "000003", "000004"]
+
+
+def test_a_cold_fit_keeps_per_frame_the_better_of_itself_and_the_last_motions():
+    """Frames 3-6 of the cold fit flipped into a wrong basin together (the repair step, which looks
+    for a frame its neighbours contradict, would not see it); the last iteration's motions were
+    10 degrees off there and lead the aligner back. Frame 1's fresh fit is the right one and stays,
+    and the frame too thin to align (5) is not re-aligned."""
+    F, pivot = 7, np.array([1.0, 0.5, 1.2])
+    truth = turning(F, 30.0, pivot)
+    names = tuple(f"{t:06d}" for t in range(F))
+    FakeAligner.truth, FakeAligner.calls = dict(zip(names, truth)), []
+    flipped = truth @ to_matrix(Rotation.from_rotvec([np.pi, 0, 0]).as_matrix(), np.zeros(3))
+    fitted, residuals = truth.copy(), np.ones((1, F))
+    fitted[3:], residuals[0, 3:] = flipped[3:], 10.0
+    last = truth @ to_matrix(Rotation.from_rotvec(np.radians([0, 10, 0])).as_matrix(), np.zeros(3))
+    last[1] = flipped[1]  # where the last motion was the wrong one
+    points, sequence, ctx = fake_capture(names)
+    usable = np.ones(F, bool)
+    usable[5] = False
+    out = better_of(
+        ctx,
+        FakeAligner(FakeParams()),
+        Slot(plugin="fake"),
+        RigidMotions(fitted[None], ("part",), names, 0, residuals),
+        RigidMotions(last[None], ("part",), names, 0, np.ones((1, F))),
+        points,
+        sequence,
+        usable,
+    )
+    right = [0, 1, 2, 3, 4, 6]
+    np.testing.assert_allclose(out.poses[0, right], truth[right], atol=1e-12)
+    np.testing.assert_allclose(out.poses[0, 5], flipped[5], atol=1e-12)
+    assert out.residuals[0].tolist() == [1.0] * 5 + [10.0, 1.0]
+    assert FakeAligner.calls == [["000000", "000001", "000002", "000003", "000004", "000006"]]

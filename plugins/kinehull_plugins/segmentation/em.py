@@ -265,12 +265,12 @@ class Em(Stage):
             if motions is not None and k >= p.cold_iterations and "motions" in aligners.plain.inputs:
                 last = part_motion(motions, q)
             stage, slot = aligners.pick(keeping=last is not None and k >= p.keep_from)
+            part_points = points.subset(part_masks(seg, q))
             with ctx.scope(f"part {seg.part_names[q]!r}"):
-                fitted.append(
-                    align_part(
-                        ctx, stage, slot, points.subset(part_masks(seg, q)), sequence, last, ~thin[q], p.repair_deg
-                    )
-                )
+                fit = align_part(ctx, stage, slot, part_points, sequence, last, ~thin[q], p.repair_deg)
+                if last is None and motions is not None:
+                    fit = better_of(ctx, stage, slot, fit, part_motion(motions, q), part_points, sequence, ~thin[q])
+            fitted.append(fit)
         return stack_motions(fitted, seg.part_names)
 
 
@@ -487,6 +487,34 @@ def realign_from(
     residuals[frames[better]] = again.residuals[0, 1:][better]
     out = RigidMotions(poses[None], motions.part_names, motions.frame_names, ref, residuals[None])
     return out, int(better.sum())
+
+
+def better_of(
+    ctx: Context,
+    aligner: Stage,
+    slot: Slot,
+    fitted: RigidMotions,
+    last: RigidMotions,
+    points: SurfacePoints,
+    sequence: MultiViewSequence,
+    usable: np.ndarray,
+) -> RigidMotions:
+    """A cold iteration's fit of one part (``fitted``, from ``aligner`` made from ``slot``), with
+    each of its ``usable`` (F,) frames aligned again from the last iteration's motion ``last`` and
+    the fit of lower residual kept (``realign_from``).
+
+    Why: a cold iteration aligns afresh so that the motions can leave the basins the initial labels
+    put them in, but afresh a thin limb can be led into a worse one: on a noise-free elbow with a
+    third fewer CSPs the forearm's fresh fit flipped 130-180 degrees from frame 3 on, where the last
+    iteration's motions were within 17 degrees of the truth and fitted the images better. The cost
+    decides, frame by frame, so a fresh fit that is better stays.
+    """
+    again = realigner(ctx, aligner, slot, fitted.reference_frame)
+    frames = np.flatnonzero(usable)
+    frames = frames[frames != fitted.reference_frame]
+    if again is None or not len(frames):
+        return fitted
+    return realign_from(ctx, again, fitted, last.poses[0], frames, points, sequence)[0]
 
 
 def repair_part(
