@@ -37,6 +37,9 @@ DEMO_BODY_MODEL_SETTINGS = (
     "model.segmentation.plugin=studio-truth",
     # the true motions: refining them against 160x120 images would only add the image error's bias
     "model.joints.plugin=robust-svd",
+    # every CSP: at 160x120 a pixel spans enough texture that the filter drops the CSPs near the
+    # hinges and those the tracker reads (docs/csp.md)
+    "model.csp.max_colour_rms=0",
 )
 #: The demo's third job: that model tracked through a new studio clip (no data from outside the checkout),
 #: lit as body_model.toml lights the acquisition: the model's colours are what that light made (a
