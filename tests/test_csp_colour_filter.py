@@ -34,25 +34,19 @@ def test_the_filter_keeps_the_colours_two_cameras_confirm():
     np.testing.assert_array_equal(f["segments"], frame.segments[:2])
 
 
-def test_under_boundary_jitter_the_dropped_csps_are_the_ones_off_the_body(registry, tmp_path):
-    """160x120, one frame of the right-shoulder exercise, 1 px boundary jitter: 11 % of the CSPs lie
-    off every part (their boundary pixel is outside the true silhouette), 2 % of those the filter
-    keeps at 30 grey levels (measured), while it keeps over half of them all."""
-    source = dict(
-        motion="exercise:right_shoulder",
-        frames=1,
-        width=160,
-        height=120,
-        light="none",
-        seed=3,
-        noise={"boundary_jitter_px": 1.0},
-    )
+def test_under_boundary_jitter_the_dropped_csps_are_mostly_off_the_body(registry, tmp_path):
+    """320x240, one frame of the right-shoulder exercise, 1 px boundary jitter: 16 % of the CSPs lie
+    off every part (their boundary pixel is outside the true silhouette). At the pipelines' 60 grey
+    levels the filter drops 16 % of all, 38 % of them off the body against 11 % of those it keeps
+    (measured)."""
+    source = dict(motion="exercise:right_shoulder", frames=1, light="none", seed=3, noise={"boundary_jitter_px": 1.0})
     points, _, gt = studio_csps(registry, tmp_path / "all", source)
-    kept, _, _ = studio_csps(registry, tmp_path / "kept", source, {"max_colour_rms": 30.0})
-    off_all, off_kept = (float(np.mean(true_csp_parts(gt, p)[0] < 0)) for p in (points, kept))
-    assert off_all > 0.08 and off_kept < off_all / 3, (off_all, off_kept)
-    assert 0.5 < len(kept.frames[0]["positions"]) / len(points.frames[0]["positions"]) < 0.8
-    assert kept.counts() == consistent_colours(points, 30.0)[0].counts()
+    kept, _, _ = studio_csps(registry, tmp_path / "kept", source, {"max_colour_rms": 60.0})
+    off = true_csp_parts(gt, points)[0] < 0
+    keep = ~(points.frames[0]["variance"] > 60.0**2)
+    assert off.mean() > 0.1 and off[~keep].mean() > 3 * off[keep].mean(), (off.mean(), off[~keep].mean())
+    assert 0.1 < 1 - keep.mean() < 0.3
+    assert kept.counts() == consistent_colours(points, 60.0)[0].counts() == [int(keep.sum())]
 
 
 def test_a_threshold_that_would_drop_most_csps_keeps_them_all_and_says_so(registry, tmp_path):

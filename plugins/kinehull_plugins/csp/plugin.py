@@ -6,7 +6,6 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Literal
 
-import numpy as np
 from pydantic import Field
 
 from kinehull.artifacts import FrameViews, MultiViewSequence, SurfacePoints
@@ -20,7 +19,8 @@ from kinehull_plugins.csp.voxel_surface import extract_voxel_surface_points
 @dataclass(frozen=True)
 class FrameExtractor:
     """Runs an extractor on one frame's views (picklable for process executors: what a worker receives
-    per frame is this small object, a few kB with the cameras, and the frame's own images and masks)."""
+    per frame is this small object, a few kB with the cameras, and the frame's own images and masks).
+    The views go as one array per camera: the extractors take cameras of different image sizes."""
 
     fn: Callable[..., Any]
     cameras: tuple[Camera, ...]
@@ -29,21 +29,13 @@ class FrameExtractor:
     def __call__(self, item: tuple[str, FrameViews]) -> Any:
         name, views = item
         try:
-            return self.fn(self.cameras, np.stack(views.images), np.stack(views.masks), **dict(self.options))
+            return self.fn(self.cameras, views.images, views.masks, **dict(self.options))
         except ValueError as exc:
             raise StageError(f"frame {name!r}: {exc}") from None
 
 
 def _extract_all(ctx: Context, sequence: MultiViewSequence, fn: Callable[..., Any], options: dict) -> SurfacePoints:
-    cameras = sequence.rig.cameras
-    if len({(c.width, c.height) for c in cameras}) > 1:
-        # The extractors take every camera's views as one array (the Pose2Sim demo: 1080 and 1088 wide).
-        sizes = ", ".join(f"{c.name} {c.width}x{c.height}" for c in cameras)
-        raise StageError(
-            f"the cameras' images are not all one size ({sizes}): the CSP extractors need one image size for "
-            "every camera; crop or scale the views to one size first"
-        )
-    extractor = FrameExtractor(fn, cameras, tuple(options.items()))
+    extractor = FrameExtractor(fn, sequence.rig.cameras, tuple(options.items()))
     names = sequence.frame_names
     per_frame = map_frames(ctx, extractor, len(names), lambda k: (names[k], sequence.frame(k)), "surface points")
     for name, pts in zip(sequence.frame_names, per_frame):
@@ -70,10 +62,11 @@ class BoundingEdgeParams(Params):
     )
 
 
-#: ``max_colour_rms`` removes a minority of outliers; where it would drop more than this share of a
-#: capture's CSPs, the cameras' colours disagree everywhere (colour balance, images too small to
-#: compare colours at: 96x72 with 4 cameras loses three quarters), and it keeps them all instead.
-MOST_DROPPED = 0.5
+#: ``max_colour_rms`` removes a minority of outliers (10-17 % of a studio capture's CSPs at 60);
+#: where it would drop more than this share, the cameras' colours disagree everywhere (colour
+#: balance: the Pose2Sim demo's phones, 48 %; images too small to compare colours at: 96x72 with
+#: 4 cameras, 73 %), and it keeps them all instead.
+MOST_DROPPED = 0.3
 
 
 def consistent_colours(points: SurfacePoints, max_rms: float) -> tuple[SurfacePoints, float]:
@@ -108,8 +101,9 @@ class BoundingEdgeCsp(Stage):
                 return {"points": kept}
             ctx.warn(
                 f"max_colour_rms = {rms:g} would drop {100 * dropped:.0f} % of the CSPs (their cameras' colours "
-                "differ by more than that, or one camera sees them), so all are kept: check the cameras' colour "
-                "balance, or raise max_colour_rms (images this small may not allow comparing colours)"
+                "differ by more than that, or one camera sees them), so all are kept: the cameras' colours differ "
+                "across the capture (their colour balance; in small images a pixel spans too much texture); "
+                "raise max_colour_rms, or set it to 0 to keep every CSP without this warning"
             )
         return {"points": points}
 
