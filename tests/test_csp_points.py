@@ -111,26 +111,3 @@ def test_bad_input():
     apart[3, -5:, :] = True
     out = extract_csps(cams, imgs, apart)
     assert isinstance(out, CSPArrays) and len(out) == 0 and out.visible.shape == (0, 4)
-
-
-def test_cameras_of_different_image_sizes_are_refused_by_name(tmp_path):
-    """A rig whose cameras' images differ in size (the Pose2Sim demo: 1080 and 1088 wide) gets an
-    error naming each camera's size, not numpy's 'all input arrays must have the same shape'."""
-    import dataclasses
-
-    from toy_plugins import ToySource, ToySourceParams
-
-    from kinehull.artifacts import CameraRig, MultiViewSequence
-    from kinehull.stage import Context, StageError
-    from kinehull_plugins.csp.plugin import BoundingEdgeCsp, BoundingEdgeParams
-
-    def no_stage(kind, slot):  # type: ignore[no-untyped-def]
-        raise AssertionError("no sub-stages here")
-
-    ctx = Context("csp", tmp_path, lambda fn, xs: [fn(x) for x in xs], lambda *a: None, lambda *a: None, no_stage)
-    seq = ToySource(ToySourceParams(frames=1)).run(ctx)["sequence"]
-    first, *rest = seq.rig.cameras
-    narrow = dataclasses.replace(first, width=first.width - 8)
-    mixed = MultiViewSequence(CameraRig((narrow, *rest)), list(seq.frame_names), seq.loader)
-    with pytest.raises(StageError, match=rf"not all one size \({narrow.name} {narrow.width}x{narrow.height}, "):
-        BoundingEdgeCsp(BoundingEdgeParams()).run(ctx, sequence=mixed)

@@ -67,8 +67,9 @@ def frame_images(sequence: MultiViewSequence, k: int) -> FrameImages:
 
 def build(sequence: MultiViewSequence, k: int, views: FrameViews) -> FrameImages:
     """Frame ``k``'s ``FrameImages`` from its ``views`` (uint8 colours)."""
-    images, masks = np.stack(views.images), np.stack(views.masks)
-    return FrameImages(sequence.rig.cameras, images, masks, sequence.frame_names[k], keep_uint8=True)
+    return FrameImages.of_views(
+        sequence.rig.cameras, views.images, views.masks, sequence.frame_names[k], keep_uint8=True
+    )
 
 
 def _same_views(a: FrameViews, b: FrameViews) -> bool:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import dataclasses
 from dataclasses import dataclass, field
 
 import cv2
@@ -19,10 +20,10 @@ from .projection import CameraArrays
 class FrameImages:
     """Everything the error needs from one frame's images, precomputed once.
 
-    cameras: C cameras, all of size (W, H). images: (C, H, W, 3) float32 colours 0..255, or uint8
-    with ``keep_uint8`` (a quarter of the memory: ``bilinear`` samples both to the same values; the
-    tracker's compiled kernels read float32). masks: (C, H, W) bool silhouettes. label: names the
-    frame in error messages.
+    cameras: C cameras, all of size (W, H) (``of_views`` pads a rig of mixed sizes). images:
+    (C, H, W, 3) float32 colours 0..255, or uint8 with ``keep_uint8`` (a quarter of the memory:
+    ``bilinear`` samples both to the same values; the tracker's compiled kernels read float32).
+    masks: (C, H, W) bool silhouettes. label: names the frame in error messages.
     distance: (C, H, W) float32 ``D``, pixels to the silhouette (0 inside).
     inside_distance: (C, H, W) float32 ``D_in``, pixels to the background (0 outside).
     rig: the cameras stacked for projection. uv_max: (2,) ``(W - 1, H - 1)``, the last pixel centre.
@@ -84,6 +85,38 @@ class FrameImages:
         object.__setattr__(self, "rig", CameraArrays.of(cams))
         object.__setattr__(self, "uv_max", np.array([W - 1.0, H - 1.0]))
         object.__setattr__(self, "centres", np.stack([c.center for c in cams]))
+
+    @classmethod
+    def of_views(
+        cls,
+        cameras: tuple[Camera, ...],
+        images: tuple[np.ndarray, ...],
+        masks: tuple[np.ndarray, ...],
+        label: str = "",
+        keep_uint8: bool = False,
+    ) -> FrameImages:
+        """From one (H_c, W_c, 3) image and (H_c, W_c) mask per camera, whose sizes may differ (a
+        rig of mixed cameras): a smaller view is padded at its right and bottom to the largest
+        width and height, black and outside its silhouette, and its camera given that size.
+
+        Pixel coordinates are unchanged, and a projection beyond a smaller camera's image reads the
+        padding: outside the silhouette, as beyond any image (where the error extends the distance
+        past the border, an upper bound of the same distance), and of colour weight 0.
+        """
+        W = max(c.width for c in cameras)
+        H = max(c.height for c in cameras)
+        if all((c.width, c.height) == (W, H) for c in cameras):
+            return cls(cameras, np.stack(images), np.stack(masks), label, keep_uint8)
+        padded_images = np.zeros((len(cameras), H, W, 3), np.asarray(images[0]).dtype)
+        padded_masks = np.zeros((len(cameras), H, W), bool)
+        for j, (cam, im, m) in enumerate(zip(cameras, images, masks)):
+            if np.shape(m) != (cam.height, cam.width):
+                shape = np.shape(m)
+                raise ValueError(f"frame {label!r}: camera {cam.name!r} is {cam.width}x{cam.height}, mask {shape}")
+            padded_images[j, : cam.height, : cam.width] = im
+            padded_masks[j, : cam.height, : cam.width] = m
+        cams = tuple(dataclasses.replace(c, width=W, height=H) for c in cameras)
+        return cls(cams, padded_images, padded_masks, label, keep_uint8)
 
     @property
     def size(self) -> tuple[int, int]:

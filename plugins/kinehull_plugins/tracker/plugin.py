@@ -92,7 +92,7 @@ class _Frames(Sequence):
     def __getitem__(self, k):  # type: ignore[override]
         views = self.sequence.frame(k)
         cams = self.sequence.rig.cameras
-        return FrameImages(cams, np.stack(views.images), np.stack(views.masks), self.sequence.frame_names[k])
+        return FrameImages.of_views(cams, views.images, views.masks, self.sequence.frame_names[k])
 
 
 class HierarchicalTracker(Stage):
