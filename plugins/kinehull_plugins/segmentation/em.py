@@ -54,7 +54,10 @@ class EmParams(Params):
     )
     min_points: int = Field(10, ge=3, description="fewer CSPs of a part in a frame is an error")
     cold_iterations: int = Field(
-        2, ge=1, description="iterations that align each part afresh; later ones start from its last motion"
+        2,
+        ge=1,
+        description="iterations that align each part afresh (from the second on, each frame keeps the better of "
+        "that fit and the last motion); later ones start from its last motion",
     )
     min_frames: int = Field(5, ge=2, description="a shorter capture is an error (too few views of the motion)")
     repair_deg: float = Field(
@@ -255,21 +258,21 @@ class Em(Stage):
         thin: np.ndarray,
     ) -> RigidMotions:
         """Iteration ``k``'s motions: every part aligned on its CSPs (``align_part``), from its last
-        motion after the cold iterations, the pose-keeping aligner from ``keep_from``."""
+        motion after the cold iterations (a cold one after the first checked against it,
+        ``better_of``), the pose-keeping aligner from ``keep_from``."""
         p: EmParams = self.params  # type: ignore[assignment]
         P = len(seg.part_names)
         fitted = []
         for q in range(P):
             ctx.progress(f"iteration {k}: aligning part {seg.part_names[q]!r}", q, P)
-            last = None
-            if motions is not None and k >= p.cold_iterations and "motions" in aligners.plain.inputs:
-                last = part_motion(motions, q)
+            previous = None if motions is None or "motions" not in aligners.plain.inputs else part_motion(motions, q)
+            last = previous if k >= p.cold_iterations else None
             stage, slot = aligners.pick(keeping=last is not None and k >= p.keep_from)
             part_points = points.subset(part_masks(seg, q))
             with ctx.scope(f"part {seg.part_names[q]!r}"):
                 fit = align_part(ctx, stage, slot, part_points, sequence, last, ~thin[q], p.repair_deg)
-                if last is None and motions is not None:
-                    fit = better_of(ctx, stage, slot, fit, part_motion(motions, q), part_points, sequence, ~thin[q])
+                if previous is not None and last is None:  # a cold iteration after the first
+                    fit = better_of(ctx, stage, slot, fit, previous, part_points, sequence, ~thin[q])
             fitted.append(fit)
         return stack_motions(fitted, seg.part_names)
 
@@ -504,10 +507,12 @@ def better_of(
     the fit of lower residual kept (``realign_from``).
 
     Why: a cold iteration aligns afresh so that the motions can leave the basins the initial labels
-    put them in, but afresh a thin limb can be led into a worse one: on a noise-free elbow with a
-    third fewer CSPs the forearm's fresh fit flipped 130-180 degrees from frame 3 on, where the last
-    iteration's motions were within 17 degrees of the truth and fitted the images better. The cost
-    decides, frame by frame, so a fresh fit that is better stays.
+    put them in, but afresh a thin limb can be led into a worse one. On the noise-free left elbow
+    with its CSPs filtered at 30 grey levels (docs/em_convergence.md), iteration 0 had the forearm
+    within 17 degrees of the truth in every frame and iteration 1's fresh fit flipped it 130-180
+    degrees about its length from frame 3 on; aligned again from iteration 0's motion, frames 3-5,
+    10, 11 and 17 came back at a lower cost. The cost decides, frame by frame, so a fresh fit that
+    is better stays.
     """
     again = realigner(ctx, aligner, slot, fitted.reference_frame)
     frames = np.flatnonzero(usable)
