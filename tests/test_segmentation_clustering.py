@@ -262,14 +262,18 @@ def test_the_same_seed_gives_the_same_parts(registry, tmp_path):
     assert runs[0].tracks.shape[1:] == (3, 4, 4) and len(runs[0].assign) == len(runs[0].tracks)
 
 
-def test_nothing_moving_is_refused(registry, tmp_path):
+def test_nothing_moving_is_refused_after_every_draw(registry, tmp_path, capsys):
+    """A sampling whose clusters do not move apart is drawn again (``draws``, seeded afresh) before
+    the refusal: on a turntable every draw fails, and each failed draw but the last is reported."""
     raw = pipeline(
         "turntable:5",
         {"frames": 3, "width": 96, "height": 72},
-        {"samples": 6, "pieces_per_group": 3, "min_group_csps": 12},
+        {"samples": 6, "pieces_per_group": 3, "min_group_csps": 12, "draws": 2},
     )
-    with pytest.raises(RunError, match="nothing seems to move differently"):
+    with pytest.raises(RunError, match=r"in 2 sampling\(s\) the 2 motion clusters .*nothing seems to move differently"):
         run_pipeline(build_pipeline(raw, registry), tmp_path / "run", registry, log=lambda s: None)
+    err = capsys.readouterr().err
+    assert "sampling 1 of 2" in err and "sampling 2 of 2" not in err
 
 
 def test_too_few_contour_pieces_is_refused(registry, tmp_path):

@@ -429,6 +429,11 @@ class MotionClusteringParams(Params):
     min_part_share: float = Field(
         0.02, ge=0, le=1, description="a part with fewer labelled CSPs than this share is an error (nothing moves)"
     )
+    # A random sampling can miss a limb that moves (one draw of 3 on the noise-free right shoulder
+    # with the body model's CSPs): a further draw, as RANSAC restarts, before "nothing moves".
+    draws: int = Field(
+        2, ge=1, description="samplings tried (each seeded afresh) before clusters that do not move apart are an error"
+    )
 
     @model_validator(mode="after")
     def _names(self) -> MotionClusteringParams:
@@ -477,14 +482,20 @@ class MotionClustering(Stage):
             align=replace(ClusterOptions.align, levels=p.levels),
         )
         where = describe_capture(sequence)
-        try:
-            result = motion_clustering(csps, frames, pieces, options, ctx.rng(), p.rule, p.tau, ctx.progress)
-        except ValueError as exc:
-            raise StageError(f"{where}: {exc}") from None
-        if not result.distinct:
+        for draw in range(p.draws):
+            try:
+                result = motion_clustering(csps, frames, pieces, options, ctx.rng(draw), p.rule, p.tau, ctx.progress)
+            except ValueError as exc:
+                raise StageError(f"{where}: {exc}") from None
+            if result.distinct:
+                break
+            if draw + 1 < p.draws:
+                ctx.warn(f"sampling {draw + 1} of {p.draws}: the motion clusters do not move apart; sampling again")
+        else:
             raise StageError(
-                f"{where}: the {p.parts} motion clusters do not move differently from each other (each explaining "
-                f"its own CSPs {p.distinct_ratio:g}x better than the others' motions): {NOTHING_MOVES}"
+                f"{where}: in {p.draws} sampling(s) the {p.parts} motion clusters do not move differently from each "
+                f"other (each explaining its own CSPs {p.distinct_ratio:g}x better than the others' motions): "
+                f"{NOTHING_MOVES}"
             )
         counts = np.bincount(np.concatenate(result.labels) + 1, minlength=p.parts + 1)[1:]
         total = sum(len(lab) for lab in result.labels)
