@@ -10,12 +10,13 @@ capture in the same run, interleaved case by case.
 Each case is one exercise capture of the body model's acquisition (``pipelines/body_model.toml``:
 8 cameras, 320x240, 20 frames, light none; capture seed ``16 * seed + i`` as
 ``studio.acquisition.acquisition_specs`` gives exercise i of acquisition ``seed``, so seed 0 is the
-body model's own capture), the frames the body model leaves out of EM left out here too
-(``keep_share``), then ``pipelines/joint.toml``'s EM (the body model's: the same slots), joint and
-evaluation. Noisy: 1 px boundary jitter, image noise 3 (the body model's noisy settings). The
-capture's source, CSPs and initial segmentation are computed once, by this tree, recorded, and
-read back by both trees' EM runs (each in a fresh process; the base tree's with ``PYTHONPATH`` set
-to its sources). CPU seconds are the EM node's (``time.process_time``).
+body model's own capture), its CSPs as the body model's (``body_model.toml``'s colour filter), the
+frames the body model leaves out of EM left out here too (``keep_share``), then
+``pipelines/joint.toml``'s EM (the body model's: the same slots), joint and evaluation. Noisy:
+1 px boundary jitter, image noise 3 (the body model's noisy settings). The capture's source, CSPs
+and initial segmentation are computed once, by this tree, recorded, and read back by both trees'
+EM runs (each in a fresh process; the base tree's with ``PYTHONPATH`` set to its sources). CPU
+seconds are the EM node's (``time.process_time``).
 """
 
 from __future__ import annotations
@@ -42,6 +43,7 @@ from kinehull_plugins.studio.acquisition import CAPTURE_NAMES, SEED_STRIDE
 
 ROOT = Path(__file__).resolve().parents[1]
 JOINT_PIPELINE = ROOT / "pipelines" / "joint.toml"
+BODY_MODEL_PIPELINE = ROOT / "pipelines" / "body_model.toml"
 NOISY = ["source.noise.boundary_jitter_px=1", "source.noise.image_sigma=3"]
 CAPTURE = ("source", "csp", "init")
 FIGURES = {
@@ -52,11 +54,19 @@ FIGURES = {
 }
 
 
+def body_model_csp() -> list[str]:
+    """The body model's CSP settings (``pipelines/body_model.toml``'s ``csp`` slot) as overrides of
+    the joint pipeline's CSP node: its colour filter, which the joint pipeline leaves off."""
+    slot = read_pipeline_file(BODY_MODEL_PIPELINE)["nodes"]["model"]["params"].get("csp", {})
+    return [f"csp.{k}={v}" for k, v in slot.items() if k != "plugin"]
+
+
 def capture_overrides(joint: str, seed: int, noisy: bool) -> list[str]:
-    """The joint pipeline's source set to exercise ``joint`` of the body model's acquisition ``seed``."""
+    """The joint pipeline's source set to exercise ``joint`` of the body model's acquisition ``seed``,
+    its CSPs as the body model's."""
     capture_seed = seed * SEED_STRIDE + CAPTURE_NAMES.index(joint)
     source = [f"source.motion=exercise:{joint}", "source.frames=20", "source.light=none", f"source.seed={capture_seed}"]
-    return [*source, *(NOISY if noisy else [])]
+    return [*source, *(NOISY if noisy else []), *body_model_csp()]
 
 
 def record_capture(joint: str, seed: int, noisy: bool, out: Path) -> list[str]:
