@@ -56,7 +56,7 @@ FIGURES = {
 
 def body_model_csp() -> list[str]:
     """The body model's CSP settings (``pipelines/body_model.toml``'s ``csp`` slot) as overrides of
-    the joint pipeline's CSP node: its colour filter, which the joint pipeline leaves off."""
+    the joint pipeline's CSP node, so that the captures are the body model's whatever joint.toml sets."""
     slot = read_pipeline_file(BODY_MODEL_PIPELINE)["nodes"]["model"]["params"].get("csp", {})
     return [f"csp.{k}={v}" for k, v in slot.items() if k != "plugin"]
 

@@ -8,13 +8,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from stage_context import stage_context
 
 from kinehull.artifacts import Acquisition, artifact_type, read_model
 from kinehull.cli import main
 from kinehull.pipeline import replace_source
 from kinehull.recording.mcap_store import read_run
 from kinehull.registry import Registry
-from kinehull.stage import Context, Slot, StageError
+from kinehull.stage import StageError
 from kinehull_plugins.sources.acquisition import (
     AcquisitionFolder,
     AcquisitionFolderParams,
@@ -26,13 +27,6 @@ from kinehull_plugins.studio.body import JOINT_NAMES, ArticulatedHuman
 TINY = ["--frames", "4", "--cameras", "4", "--width", "96", "--height", "72"]
 
 
-def context(tmp_path: Path) -> Context:
-    def no_stage(kind: str, slot: Slot):  # type: ignore[no-untyped-def]
-        raise AssertionError("no sub-stages here")
-
-    return Context("source", tmp_path, lambda fn, xs: [fn(x) for x in xs], lambda *a: None, lambda *a: None, no_stage)
-
-
 @pytest.fixture(scope="module")
 def folder(tmp_path_factory: pytest.TempPathFactory) -> Path:
     root = tmp_path_factory.mktemp("acq") / "acq"
@@ -42,9 +36,10 @@ def folder(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 def test_render_writes_a_capture_per_joint_that_reads_back_as_the_studio_one(folder: Path, tmp_path: Path) -> None:
     assert sorted(p.name for p in folder.iterdir()) == sorted(["reference", *JOINT_NAMES])
-    on_disk = AcquisitionFolder(AcquisitionFolderParams(path=folder)).run(context(tmp_path))["acquisition"]
+    ctx = stage_context(tmp_path, "source")
+    on_disk = AcquisitionFolder(AcquisitionFolderParams(path=folder)).run(ctx)["acquisition"]
     params = StudioAcquisitionParams(frames=4, cameras=4, width=96, height=72)
-    studio = StudioAcquisition(params).run(context(tmp_path))["acquisition"]
+    studio = StudioAcquisition(params).run(stage_context(tmp_path, "source"))["acquisition"]
     assert on_disk.names == studio.names == ("reference", *JOINT_NAMES)
     for a, b in zip(on_disk.captures, studio.captures):
         fa, fb = a.sequence.frame(1), b.sequence.frame(1)
@@ -70,14 +65,14 @@ def test_missing_joint_folders_are_named_or_skipped(folder: Path, tmp_path: Path
     shutil.rmtree(root / "left_knee")
     shutil.rmtree(root / "right_elbow")
     with pytest.raises(StageError, match="lacks the exercise capture.s. right_elbow, left_knee"):
-        AcquisitionFolder(AcquisitionFolderParams(path=root)).run(context(tmp_path))
-    ctx = context(tmp_path)
+        AcquisitionFolder(AcquisitionFolderParams(path=root)).run(stage_context(tmp_path, "source"))
+    ctx = stage_context(tmp_path, "source")
     acq = AcquisitionFolder(AcquisitionFolderParams(path=root, skip_missing=True)).run(ctx)["acquisition"]
     assert "right_elbow" not in acq.names and len(acq.names) == 7
     assert any("right_elbow, left_knee" in w for w in ctx.warnings)
     shutil.rmtree(root / "reference")
     with pytest.raises(StageError, match="no reference capture"):
-        AcquisitionFolder(AcquisitionFolderParams(path=root, skip_missing=True)).run(context(tmp_path))
+        AcquisitionFolder(AcquisitionFolderParams(path=root, skip_missing=True)).run(stage_context(tmp_path, "source"))
 
 
 def test_render_refuses_to_overwrite_and_unknown_joints(folder: Path, tmp_path: Path) -> None:

@@ -4,25 +4,17 @@ stage and the aligner take it, and give what the same rig gives at one size."""
 from __future__ import annotations
 
 import dataclasses
-from pathlib import Path
 
 import numpy as np
+from stage_context import stage_context
 
 from kinehull.artifacts import CameraRig, FrameViews, InMemoryFrames, MultiViewSequence
-from kinehull.stage import Context
 from kinehull_plugins.aligner.frame_store import frame_images
 from kinehull_plugins.aligner.plugin import TemporalSfsLm, TemporalSfsParams
 from kinehull_plugins.csp.plugin import BoundingEdgeCsp, BoundingEdgeParams
 from kinehull_plugins.sources.studio import StudioParams, StudioSource
 
 CROP = 16  # columns cut off one camera's images, right of everything it sees
-
-
-def context(tmp_path: Path) -> Context:
-    def no_stage(kind, slot):  # type: ignore[no-untyped-def]
-        raise AssertionError("no sub-stages here")
-
-    return Context("x", tmp_path, lambda fn, xs: [fn(x) for x in xs], lambda *a: None, lambda *a: None, no_stage)
 
 
 def cropped(seq: MultiViewSequence) -> tuple[MultiViewSequence, int]:
@@ -42,7 +34,7 @@ def cropped(seq: MultiViewSequence) -> tuple[MultiViewSequence, int]:
 
 
 def test_a_rig_of_mixed_image_sizes_gives_the_csps_and_motions_of_one_size(tmp_path):
-    ctx = context(tmp_path)
+    ctx = stage_context(tmp_path)
     params = StudioParams(motion="turntable", frames=3, width=160, height=120)
     whole = StudioSource(params).run(ctx)["sequence"]
     mixed, j = cropped(whole)

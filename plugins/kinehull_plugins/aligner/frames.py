@@ -110,9 +110,9 @@ class FrameImages:
         padded_images = np.zeros((len(cameras), H, W, 3), np.asarray(images[0]).dtype)
         padded_masks = np.zeros((len(cameras), H, W), bool)
         for j, (cam, im, m) in enumerate(zip(cameras, images, masks)):
-            if np.shape(m) != (cam.height, cam.width):
-                shape = np.shape(m)
-                raise ValueError(f"frame {label!r}: camera {cam.name!r} is {cam.width}x{cam.height}, mask {shape}")
+            if np.shape(m) != (cam.height, cam.width) or np.shape(im) != (cam.height, cam.width, 3):
+                shapes = f"image {np.shape(im)}, mask {np.shape(m)}"
+                raise ValueError(f"frame {label!r}: camera {cam.name!r} is {cam.width}x{cam.height}, {shapes}")
             padded_images[j, : cam.height, : cam.width] = im
             padded_masks[j, : cam.height, : cam.width] = m
         cams = tuple(dataclasses.replace(c, width=W, height=H) for c in cameras)

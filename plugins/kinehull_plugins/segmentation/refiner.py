@@ -115,8 +115,7 @@ class ScrTcrParams(Params):
         10.0, ge=0, description="classify against the nearest frames where the parts turned this much apart (0: t±1)"
     )
     # On the 18 joint-pipeline runs: noisy N 12.2-19.6 -> 9.7-14.0 %, right within 0.3 points, the
-    # joints within the targets; the noisy body model's right shoulder, whose arm twist its capture
-    # does not show, moved to another basin (1.8 -> 18.8 mm; docs/segmentation.md, em_convergence.md).
+    # joints within the targets (docs/segmentation.md, *Still sides*).
     drop_still_sides: bool = Field(
         True,
         description="TCR: a frame whose later or earlier frames never turn min_relative_deg apart is labelled "
